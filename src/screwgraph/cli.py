@@ -1,0 +1,153 @@
+"""The ``screwgraph`` command line.
+
+Usage:
+    screwgraph estimate                       # the bundled example door trajectory
+    screwgraph estimate FILE [--json]         # CSV (t,x,y,z,qx,qy,qz,qw) or 'x y z [qx qy qz qw]' rows
+    screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
+    screwgraph bench estimator [--out results/bench-estimator.json]
+
+Errors in the input (a bad file, a bad option) print one line on stderr and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from screwgraph.errors import ScrewgraphError
+
+
+def _add_noise_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sigma-position-mm", type=float, default=1.0,
+                        help="measurement noise per position axis, mm (default 1.0)")
+    parser.add_argument("--sigma-rotation-deg", type=float, default=0.5,
+                        help="measurement noise per rotation axis, degrees (default 0.5)")
+
+
+def _estimate_parser(sub) -> None:
+    p = sub.add_parser("estimate", help="estimate the joint of a recorded grasp trajectory",
+                       description="Estimate the joint (revolute, prismatic or rigid) from a pose trajectory.")
+    p.add_argument("file", nargs="?", default=None, help="trajectory file; default: the bundled example door")
+    p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
+    p.add_argument("--type-rule", choices=("bic", "paper"), default="bic",
+                   help="joint-type rule: BIC model selection (default) or the paper's |omega| < 0.01")
+    p.add_argument("--no-selection", action="store_true",
+                   help="use every pose, not only those 2 mm / 0.5 deg apart (the paper's selection)")
+    p.add_argument("--no-robust", action="store_true", help="plain Gaussian kinematic factors (no Huber kernel)")
+    _add_noise_options(p)
+
+
+def _experiment_parser(sub) -> None:
+    p = sub.add_parser("experiment", help="run one of the paper's experiments")
+    which = p.add_subparsers(dest="experiment", required=True)
+    hg = which.add_parser("hand-guiding", help="estimator accuracy on hand-guided trajectories (paper Sec. V-B)")
+    hg.add_argument("--trials", type=int, default=50, help="trajectories per object type and noise profile")
+    hg.add_argument("--seed", type=int, default=0)
+    hg.add_argument("--out", default="results/hand-guiding", help="folder for JSON, Markdown and PNG")
+    hg.add_argument("--no-real", action="store_true", help="skip the study on ../shared/data/real")
+    hg.add_argument("--real-dir", default=None, help="folder of the real recordings (default ../shared/data/real)")
+
+
+def _bench_parser(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks (print a table, write JSON)")
+    which = p.add_subparsers(dest="bench", required=True)
+    be = which.add_parser("estimator", help="online update latency and batch solve time")
+    be.add_argument("--sizes", default="50,200,1000", help="graph sizes (selected measurements)")
+    be.add_argument("--out", default="results/bench-estimator.json")
+    be.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="screwgraph", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _estimate_parser(sub)
+    _experiment_parser(sub)
+    _bench_parser(sub)
+    return parser
+
+
+def run_estimate(args) -> int:
+    from screwgraph.estimator import EstimatorConfig, estimate_articulation
+    from screwgraph.example_data import example_path
+    from screwgraph.initial_guess import project_thetas
+    from screwgraph.measurement_selection import MeasurementSelector
+    from screwgraph.noise_profile import MeasurementNoise
+    from screwgraph.screw import transform_twist
+    from screwgraph.trajectory_io import read_trajectory
+
+    path = args.file or example_path()
+    trajectory = read_trajectory(path)
+    noise = MeasurementNoise(args.sigma_position_mm * 1e-3, float(np.deg2rad(args.sigma_rotation_deg)))
+    config = EstimatorConfig(noise=noise, robust=not args.no_robust, type_rule=args.type_rule)
+    selected = np.arange(len(trajectory)) if args.no_selection else _select(trajectory, MeasurementSelector())
+    estimate = estimate_articulation(trajectory.subset(selected), config)
+    thetas = np.zeros(len(trajectory))
+    if estimate.joint_type.value != "rigid":
+        xi_ref = transform_twist(estimate.T_world_ref.inverse(), estimate.twist_world)
+        thetas = project_thetas(trajectory, np.arange(len(trajectory)), estimate.T_world_ref, xi_ref)
+    out = estimate.to_json_dict(thetas)
+    out["n_selected"] = int(selected.size)
+    out["file"] = str(path)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(_summary(out))
+    return 0
+
+
+def _select(trajectory, selector) -> np.ndarray:
+    keep = []
+    for k in range(len(trajectory)):
+        R = trajectory.pose(k).rotation() if trajectory.has_orientation else None
+        if selector.accept(trajectory.positions_world[k], R):
+            keep.append(k)
+    if len(keep) < 3:  # a short, slow track: use everything rather than refuse
+        keep = list(range(len(trajectory)))
+    return np.asarray(keep)
+
+
+def _summary(out: dict) -> str:
+    lines = [f"file: {out['file']}", f"joint type: {out['joint_type']}"]
+    if out["type_probabilities"]:
+        probs = ", ".join(f"{k} {v:.3f}" for k, v in out["type_probabilities"].items())
+        lines.append(f"type probabilities: {probs}")
+    fmt = lambda v: "[" + ", ".join(f"{x:+.4f}" for x in v) + "]"  # noqa: E731
+    lines.append(f"axis direction: {fmt(out['axis_direction'])}")
+    if out["axis_point"] is not None:
+        lines.append(f"axis point (m): {fmt(out['axis_point'])}")
+    lines.append(f"twist [omega, v]: {fmt(out['twist'])}")
+    theta = np.asarray(out["theta"])
+    unit = out["theta_unit"]
+    span = np.rad2deg(theta.max() - theta.min()) if unit == "rad" else theta.max() - theta.min()
+    lines.append(f"range of motion: {span:.2f} {'deg' if unit == 'rad' else 'm'} over {out['n_measurements']} poses "
+                 f"({out['n_selected']} selected)")
+    if out["covariance"] is not None:
+        sd = np.sqrt(np.maximum(np.diag(out["covariance"]), 0.0))
+        lines.append(f"twist std dev: {fmt(sd)}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "estimate":
+            return run_estimate(args)
+        if args.command == "experiment":
+            from screwgraph.experiments.hand_guiding import run_from_args
+            return run_from_args(args)
+        if args.command == "bench":
+            from screwgraph.bench_estimator import run_from_args as bench
+            return bench(args)
+    except ScrewgraphError as err:
+        print(f"screwgraph: error: {err}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command!r}")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
