@@ -125,9 +125,10 @@ def world_twist_covariance(T_world_ref: gtsam.Pose3, xi_ref: np.ndarray, d_xi: n
 
 def check_trajectory(trajectory: Trajectory) -> None:
     """Reject what no joint model can be fitted to (the readers check files more thoroughly)."""
-    n = len(trajectory)
-    if n < 3:
-        raise InputError(f"need at least 3 poses to estimate a joint; got {n}", trajectory.source)
+    n, n_min = len(trajectory), (2 if trajectory.has_orientation else 3)
+    if n < n_min:
+        what = "poses" if trajectory.has_orientation else "positions"
+        raise InputError(f"need at least {n_min} {what} to estimate a joint; got {n}", trajectory.source)
     if not np.all(np.isfinite(trajectory.positions_world)):
         raise InputError("positions contain NaN or inf", trajectory.source)
     if trajectory.has_orientation and not np.all(np.isfinite(trajectory.quaternions_xyzw)):

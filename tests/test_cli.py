@@ -1,0 +1,69 @@
+"""The command line: the main job runs, the JSON has its stable keys, bad input exits 2 with one line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from screwgraph.cli import main
+
+JSON_KEYS = {"joint_type", "axis_direction", "axis_point", "twist", "theta", "n_measurements", "covariance"}
+
+
+def test_estimate_on_the_bundled_example_finds_the_revolute_door(capsys):
+    assert main(["estimate", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert JSON_KEYS <= set(out)
+    assert out["joint_type"] == "revolute"
+    assert len(out["twist"]) == 6 and len(out["axis_point"]) == 3
+    assert len(out["theta"]) == out["n_measurements"] == 150
+    # The example opens the door by 60 degrees; theta grows from the first pose to the last.
+    assert out["theta"][-1] == pytest.approx(1.0472, abs=0.02)
+    assert len(out["covariance"]) == 6
+
+
+def test_estimate_prints_a_human_summary_without_json(capsys):
+    assert main(["estimate"]) == 0
+    assert "joint type: revolute" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "content, reason",
+    [
+        ("1 2 3\n4 5 6\n", "too few poses"),
+        ("0 0 0\n0 0 nan\n1 1 1\n", "NaN or infinite"),
+        ("0 0 0\n1 1\n2 2 2\n", "wrong column count"),
+        ("0 0 0 0 0 0 0\n0.01 0 0 0 0 0 1\n0.02 0 0 0 0 0 1\n", "zero quaternion"),
+    ],
+)
+def test_bad_files_exit_2_with_one_line_naming_the_problem(tmp_path, capsys, content, reason):
+    path = tmp_path / "bad.log"
+    path.write_text(content)
+    assert main(["estimate", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert reason in err and str(path) in err
+
+
+def test_missing_file_exits_2(tmp_path, capsys):
+    assert main(["estimate", str(tmp_path / "nope.csv")]) == 2
+    assert "file not found" in capsys.readouterr().err
+
+
+def test_hand_guiding_experiment_writes_json_markdown_and_png(tmp_path, capsys, monkeypatch):
+    from screwgraph.experiments import hand_guiding
+
+    monkeypatch.setattr(hand_guiding, "WINDOWS_DEG", (1.0, 10.0))
+    monkeypatch.setattr(hand_guiding, "N_STUDY", (3, 10))
+    assert main(["experiment", "hand-guiding", "--trials", "1", "--no-real", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    door = results["synthetic"]["encoder"]["door"]["n"]["10"]["screwgraph-bic"]
+    assert door["mean"] > 0.99 and door["type_accuracy"] == 1.0
+    assert (tmp_path / "hand_guiding_noisy.png").stat().st_size > 10_000
+    assert "# Hand-guiding experiment" in (tmp_path / "results.md").read_text()
+
+
+def test_bench_rejects_bad_sizes(capsys):
+    assert main(["bench", "estimator", "--sizes", "a,b"]) == 2
+    assert "--sizes" in capsys.readouterr().err
