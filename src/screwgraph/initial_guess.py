@@ -98,6 +98,28 @@ def candidate_twists_world(trajectory: Trajectory) -> list[np.ndarray]:
             candidates.append(np.r_[n, -np.cross(n, circle.centre)])
         line = baselines.fit_line(points)
         candidates.append(np.r_[np.zeros(3), line.direction])
+        candidates += _large_hinges(points[0], np.asarray(line.direction))
     elif len(points) == 2:
         candidates.append(np.r_[np.zeros(3), points[1] - points[0]])
     return [c for c in candidates if np.all(np.isfinite(c)) and np.any(c)]
+
+
+#: Radius of the hinge starts offered for (nearly) straight motion.
+LARGE_HINGE_RADIUS_M = 5.0
+
+
+def _large_hinges(p0: np.ndarray, direction: np.ndarray) -> list[np.ndarray]:
+    """Two hinges whose grasp point at ``p0`` moves along ``direction``, far away (radius 5 m).
+
+    A straight motion gives the revolute model no start of its own (every closed-form guess has
+    ``omega = 0``); these let it converge to the large-radius hinge that best mimics a slide.
+    """
+    d = direction / np.linalg.norm(direction)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    s1 = np.cross(d, helper)
+    s1 /= np.linalg.norm(s1)
+    starts = []
+    for s in (s1, np.cross(d, s1)):
+        q = p0 - LARGE_HINGE_RADIUS_M * np.cross(d, s)
+        starts.append(np.r_[s, -np.cross(s, q)])
+    return starts
