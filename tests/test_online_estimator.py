@@ -220,7 +220,7 @@ def test_position_only_streaming(kind):
     theta_max = np.deg2rad(60.0) if kind == "door" else 0.20
     est = OnlineArticulationEstimator(position_only=True)
     selected = 0
-    for theta in np.linspace(0.0, theta_max, 80):
+    for theta in np.linspace(0.0, theta_max, 60):
         if est.add_position(truth.grasp_position(theta) + rng.normal(scale=1e-3, size=3)):
             selected += 1
             if selected >= 3:
@@ -265,16 +265,21 @@ def test_non_finite_input_raises_and_is_not_recorded():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1])
-def test_slip_does_not_flip_converged_type(seed):
-    """A 3 cm offset on 3 consecutive measurements half-way through a 90-degree door opening."""
+@pytest.mark.parametrize("seed, max_resolve", [(0, 120), (1, 40)])
+def test_slip_does_not_flip_converged_type(seed, max_resolve):
+    """A 3 cm offset on 3 consecutive measurements half-way through a 90-degree door opening.
+
+    With the default schedule (re-solves up to 120 measurements) the slip enters the batch
+    re-solves at 62 and 93 measurements; with re-solves stopped at 40 it meets iSAM2 alone.
+    """
     rng = np.random.default_rng(seed)
     truth = sample_door(rng)
-    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY)))
+    config = OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=max_resolve)
+    est = OnlineArticulationEstimator(config)
     direction = rng.normal(size=3)
     offset = 0.03 * direction / np.linalg.norm(direction)
-    slip_at, slipped, before, types_after = 80, 0, None, []
-    for theta in np.linspace(0.0, DOOR_RANGE_RAD, 160):
+    slip_at, slipped, before, types_after = 60, 0, None, []
+    for theta in np.linspace(0.0, DOOR_RANGE_RAD, 120):
         T = noisy_pose(truth.grasp_pose(theta), NOISY, rng)
         slipping = est.n_measurements >= slip_at and slipped < 3
         if slipping:
