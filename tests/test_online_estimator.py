@@ -87,8 +87,8 @@ def test_online_config_with_negative_threshold_raises():
         OnlineArticulationEstimator(OnlineConfig(min_angle_deg=-0.5))
 
 
-def test_online_estimator_requires_bic_rule():
-    with pytest.raises(InputError, match="bic"):
+def test_online_estimator_rejects_paper_type_rule():
+    with pytest.raises(InputError, match="evidence"):
         OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(type_rule="paper")))
 
 

@@ -27,6 +27,8 @@ estimate is, to within that ratio, the maximum-likelihood screw motion through t
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import gtsam
@@ -68,13 +70,25 @@ class GraphSettings:
     model_sigma_ratio: float = 0.1
 
     def kinematic_noise(self):
-        rot = None if self.position_only else self.noise.sigma_rotation_rad
-        return kinematic_noise(self.noise.sigma_position_m, rot, self.robust)
+        return _kinematic_noise(self)
 
     def articulation_noise(self):
-        r = self.model_sigma_ratio
-        sigmas = np.r_[np.full(3, self.noise.sigma_rotation_rad * r), np.full(3, self.noise.sigma_position_m * r)]
-        return gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        return _articulation_noise(self)
+
+
+# Noise models are immutable; building them (the Huber threshold needs a chi-square quantile) costs more
+# than an incremental update, so each settings value builds them once.
+@functools.lru_cache(maxsize=64)
+def _kinematic_noise(settings: GraphSettings):
+    rot = None if settings.position_only else settings.noise.sigma_rotation_rad
+    return kinematic_noise(settings.noise.sigma_position_m, rot, settings.robust)
+
+
+@functools.lru_cache(maxsize=64)
+def _articulation_noise(settings: GraphSettings):
+    r = settings.model_sigma_ratio
+    sigmas = np.r_[np.full(3, settings.noise.sigma_rotation_rad * r), np.full(3, settings.noise.sigma_position_m * r)]
+    return gtsam.noiseModel.Diagonal.Sigmas(sigmas)
 
 
 def measurement_factor(settings: GraphSettings, trajectory: Trajectory, k: int, noise=None, key: int | None = None):

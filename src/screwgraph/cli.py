@@ -32,8 +32,9 @@ def _estimate_parser(sub) -> None:
                        description="Estimate the joint (revolute, prismatic or rigid) from a pose trajectory.")
     p.add_argument("file", nargs="?", default=None, help="trajectory file; default: the bundled example door")
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
-    p.add_argument("--type-rule", choices=("bic", "paper"), default="bic",
-                   help="joint-type rule: BIC model selection (default) or the paper's |omega| < 0.01")
+    p.add_argument("--type-rule", choices=("evidence", "bic", "paper"), default="evidence",
+                   help="joint-type rule: curvature evidence with a hinge-radius prior (default), "
+                        "BIC model selection, or the paper's |omega| < 0.01")
     p.add_argument("--no-selection", action="store_true",
                    help="use every pose, not only those 2 mm / 0.5 deg apart (the paper's selection)")
     p.add_argument("--no-robust", action="store_true", help="plain Gaussian kinematic factors (no Huber kernel)")

@@ -30,10 +30,13 @@ from screwgraph.initial_guess import (
     project_thetas,
     reference_pose_guess,
 )
-from screwgraph.model_selection import select_by_bic, select_by_paper_rule
+from screwgraph.model_selection import select_by_bic, select_by_evidence, select_by_paper_rule
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, transform_twist
 from screwgraph.trajectory import Trajectory
+from screwgraph.type_evidence import TypeEvidenceConfig
+
+TYPE_RULES = ("evidence", "bic", "paper")
 
 
 @dataclass(frozen=True)
@@ -43,21 +46,24 @@ class EstimatorConfig:
     Attributes:
         noise: standard deviations of one measurement (default 1 mm, 0.5 degrees).
         robust: Huber kernel on the kinematic factors, so a few outliers lose weight.
-        type_rule: ``"bic"`` (fit revolute and prismatic, compare by BIC) or ``"paper"`` (fit the
-            unconstrained screw; ``|omega| < 0.01`` after normalising means prismatic).
+        type_rule: ``"evidence"`` (fit revolute and prismatic; curvature Bayes factor with a prior on
+            hinge radii, see ``type_evidence``), ``"bic"`` (compare the fits by BIC) or ``"paper"`` (fit
+            the unconstrained screw; ``|omega| < 0.01`` after normalising means prismatic).
+        type_evidence: priors and losses of the ``evidence`` rule.
         model_sigma_ratio: articulation factor sigma as a fraction of the measurement sigma.
         max_iterations: Levenberg-Marquardt iteration limit per start.
     """
 
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
     robust: bool = True
-    type_rule: str = "bic"
+    type_rule: str = "evidence"
+    type_evidence: TypeEvidenceConfig = field(default_factory=TypeEvidenceConfig)
     model_sigma_ratio: float = 0.1
     max_iterations: int = 50
 
     def __post_init__(self):
-        if self.type_rule not in ("bic", "paper"):
-            raise InputError(f"type_rule must be 'bic' or 'paper'; got {self.type_rule!r}")
+        if self.type_rule not in TYPE_RULES:
+            raise InputError(f"type_rule must be one of {', '.join(TYPE_RULES)}; got {self.type_rule!r}")
 
     def graph_settings(self, position_only: bool) -> ag.GraphSettings:
         return ag.GraphSettings(self.noise, position_only, self.robust, self.model_sigma_ratio)
@@ -83,6 +89,7 @@ class ModelFit:
     obs_dim: int = 6
     graph: gtsam.NonlinearFactorGraph | None = None
     values: gtsam.Values | None = None
+    data: gtsam.NonlinearFactorGraph | None = None
 
     @property
     def bic(self) -> float:
@@ -201,22 +208,33 @@ def fit_joint_model(
 
 
 def _model_fit(model, settings, trajectory, data, graph, result) -> ModelFit:
-    n = len(trajectory)
-    thetas = np.array([0.0] + [result.atDouble(ag.key_theta(k)) for k in range(1, n)])
+    return model_fit_from_values(model, settings, len(trajectory), result, data, graph)
+
+
+def model_fit_from_values(model: str, settings: ag.GraphSettings, n: int, values: gtsam.Values,
+                          data: gtsam.NonlinearFactorGraph | None, graph: gtsam.NonlinearFactorGraph | None = None,
+                          ) -> ModelFit:
+    """A ModelFit from the solved values of a model's graph over measurements ``0 .. n-1``.
+
+    ``data`` (the kinematic and articulation factors) gives ``data_error``; without it the error is
+    reported as NaN (callers that only need the twist skip the cost of evaluating it).
+    """
+    thetas = np.array([0.0] + [values.atDouble(ag.key_theta(k)) for k in range(1, n)])
     dim = ag.data_dimension(settings)
     ref_dof = 3 if settings.position_only else 6
     return ModelFit(
         model=model,
-        T_world_ref=result.atPose3(ag.KEY_REF),
-        xi_ref=read_twist(model, result, ag.KEY_XI),
+        T_world_ref=values.atPose3(ag.KEY_REF),
+        xi_ref=read_twist(model, values, ag.KEY_XI),
         thetas=thetas,
-        data_error=float(data.error(result)),
+        data_error=float(data.error(values)) if data is not None else float("nan"),
         n_params=ag.MODEL_DOF[model] + ref_dof,
         n_obs=dim * n,
         n_local=n - 1,
         obs_dim=dim,
         graph=graph,
-        values=result,
+        values=values,
+        data=data,
     )
 
 
@@ -251,43 +269,61 @@ def estimate_articulation(
 ) -> ArticulationEstimate:
     """Estimate the joint from every measurement of ``trajectory`` (batch).
 
-    ``prior`` enters the model of its own type as the affordance factor; ``type_prior`` (model name
-    -> probability) weighs the BIC comparison. Raises InputError for unusable data and
-    EstimationError when no model could be fitted.
+    ``prior`` enters the model of its own type as the affordance factor. The joint type is chosen on
+    the maximum-likelihood fits (without the prior: a prior that pulls a fit away from the data must not
+    count against its model); ``type_prior`` (model name -> probability) weighs that choice. Raises
+    InputError for unusable data and EstimationError when no model could be fitted.
     """
     check_trajectory(trajectory)
     fits = {"rigid": fit_rigid(trajectory, config)}
     starts = candidate_twists_world(trajectory)
-    models = ("revolute", "prismatic") if config.type_rule == "bic" else ("screw",)
+    models = ("screw",) if config.type_rule == "paper" else ("revolute", "prismatic")
     for model in models:
-        fits[model] = fit_joint_model(model, trajectory, config, prior, starts)
-    return estimate_from_fits(fits, trajectory.positions_world[0], config.type_rule, type_prior)
+        fits[model] = fit_joint_model(model, trajectory, config, None, starts)
+    report = dict(fits)
+    if prior is not None:
+        for model in models:
+            report[model] = fit_joint_model(model, trajectory, config, prior, starts + [fits[model].twist_world])
+    return estimate_from_fits(fits, trajectory.positions_world[0], config.type_rule, type_prior,
+                              config=config, has_orientation=trajectory.has_orientation, report_fits=report,
+                              twist_prior=prior)
 
 
 def estimate_from_fits(
     fits: dict[str, ModelFit],
     first_position,
-    type_rule: str = "bic",
+    type_rule: str = "evidence",
     type_prior: dict[str, float] | None = None,
     covariance: bool = True,
     probabilities: dict[str, float] | None = None,
     joint_covariance: np.ndarray | None = None,
+    config: EstimatorConfig = EstimatorConfig(),
+    has_orientation: bool = True,
+    report_fits: dict[str, ModelFit] | None = None,
+    twist_prior: TwistPrior | None = None,
 ) -> ArticulationEstimate:
     """Select the joint type among fitted models and package the chosen fit.
 
-    ``type_rule``: ``"bic"``, ``"paper"`` (needs a ``screw`` fit), or ``"fixed"`` (``fits`` holds
-    the one model to report; ``probabilities`` are passed through). The twist covariance comes from
-    ``joint_covariance`` (of the joint parameters and ``T_world_B``) when given, else from the
-    chosen fit's graph when ``covariance`` is True.
+    ``twist_prior`` (the affordance prior, if any) informs the ``evidence`` rule.
+    ``type_rule``: ``"evidence"``, ``"bic"``, ``"paper"`` (needs a ``screw`` fit), or ``"fixed"``
+    (``fits`` holds the one model to report; ``probabilities`` are passed through). The type is chosen
+    on ``fits``; the estimate reported is that type's fit in ``report_fits`` (default ``fits``). The
+    twist covariance comes from ``joint_covariance`` (of the joint parameters and ``T_world_B``) when
+    given, else from the chosen fit's graph when ``covariance`` is True.
     """
+    report_fits = fits if report_fits is None else report_fits
     diagnostics = {"bic": {m: f.bic for m, f in fits.items()}}
-    if type_rule == "bic":
+    if type_rule == "evidence":
+        joint_type, probs = select_by_evidence(fits, config.noise, has_orientation, config.type_evidence, type_prior,
+                                               twist_prior, first_position)
+        chosen = report_fits[joint_type.value]
+    elif type_rule == "bic":
         joint_type, probs = select_by_bic(diagnostics["bic"], type_prior)
-        chosen = fits[joint_type.value]
+        chosen = report_fits[joint_type.value]
     elif type_rule == "paper":
-        chosen = fits["screw"]
+        chosen = report_fits["screw"]
         joint_type, probs = select_by_paper_rule(chosen.xi_ref), None
-        if fits["rigid"].bic < chosen.bic:
+        if fits["rigid"].bic < fits["screw"].bic:
             joint_type = JointType.RIGID
     else:
         (chosen,) = fits.values()

@@ -1,8 +1,11 @@
 """Joint-type selection: which model explains the measurements, and how sure we are.
 
-Two rules:
+Three rules:
 
-* ``bic`` (default): fit the rigid, prismatic and revolute models and compare their Bayesian
+* ``evidence`` (default): the rigid model against the moving ones by BIC, then revolute against
+  prismatic by the Bayes factor of ``type_evidence`` (curvature of the motion, with a prior on hinge
+  radii), choosing the type with the smaller expected loss of tangent similarity.
+* ``bic``: fit the rigid, prismatic and revolute models and compare their Bayesian
   information criteria ``BIC = -2 log L + k log n`` (``k`` free parameters, ``n`` scalar
   observations). The BIC differences give approximate posterior type probabilities
   ``p(m) ~ prior(m) exp(-BIC_m / 2)``, which is what a caller should look at when a short motion
@@ -17,7 +20,17 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, paper_joint_type
+from screwgraph.type_evidence import (
+    TypeEvidenceConfig,
+    curvature_sigma,
+    curvature_vector,
+    log_bayes_factor_given_prior,
+    log_bayes_factor_revolute,
+    prefer_revolute,
+    revolute_probability,
+)
 
 
 def type_probabilities(bics: Mapping[str, float], prior: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -42,3 +55,48 @@ def select_by_bic(bics: Mapping[str, float], prior: Mapping[str, float] | None =
 def select_by_paper_rule(xi_ref: np.ndarray) -> JointType:
     """The paper's threshold on the normalised screw fitted without a type constraint."""
     return paper_joint_type(xi_ref)
+
+
+def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, config: TypeEvidenceConfig,
+                       type_prior: Mapping[str, float] | None = None, twist_prior=None, first_position=None):
+    """Rigid or moving by BIC (all three models); then revolute or prismatic by curvature evidence.
+
+    ``fits`` maps ``rigid``, ``revolute`` and ``prismatic`` to maximum-likelihood fits (no affordance
+    prior: a prior that pulls one fit away from the data must not count against that model). A revolute
+    ``twist_prior`` (a ``TwistPrior``) replaces the hinge-radius prior by the curvature it predicts at
+    ``first_position``, so the data confirm or refute the guess.
+    """
+    p_rigid = type_probabilities({m: fits[m].bic for m in ("rigid", "revolute", "prismatic")}, type_prior)["rigid"]
+    likelihood_ratio = max(2.0 * (fits["prismatic"].data_error - fits["revolute"].data_error), 0.0)
+    sigma_c = curvature_sigma(fits["prismatic"].thetas, noise, has_orientation)
+    prior_revolute = None
+    if type_prior is not None and type_prior.get("revolute", 0.0) + type_prior.get("prismatic", 0.0) > 0.0:
+        prior_revolute = float(np.clip(type_prior.get("revolute", 0.0)
+                                       / (type_prior.get("revolute", 0.0) + type_prior.get("prismatic", 0.0)),
+                                       1e-6, 1.0 - 1e-6))
+    if not np.isfinite(sigma_c):
+        log_bf = 0.0
+    else:
+        travel = fits["prismatic"].twist_world[3:] / np.linalg.norm(fits["prismatic"].twist_world[3:])
+        p0 = np.asarray(first_position, dtype=float)
+        c_hat = curvature_vector(fits["revolute"].twist_world, p0, travel)
+        if twist_prior is not None and twist_prior.joint_type is JointType.REVOLUTE:
+            c_prior, sigma_prior = _prior_curvature(twist_prior, p0, travel)
+            log_bf = log_bayes_factor_given_prior(likelihood_ratio, c_hat, sigma_c, c_prior, sigma_prior)
+        else:
+            log_bf = log_bayes_factor_revolute(likelihood_ratio, float(np.linalg.norm(c_hat)), sigma_c, config)
+    p_rev_moving = revolute_probability(log_bf, config, prior_revolute)
+    probs = {"rigid": p_rigid, "revolute": (1.0 - p_rigid) * p_rev_moving,
+             "prismatic": (1.0 - p_rigid) * (1.0 - p_rev_moving)}
+    if p_rigid >= config.rigid_probability:
+        return JointType.RIGID, probs
+    return (JointType.REVOLUTE if prefer_revolute(p_rev_moving, config) else JointType.PRISMATIC), probs
+
+
+def _prior_curvature(twist_prior, p0: np.ndarray, travel: np.ndarray) -> tuple[np.ndarray, float]:
+    """The curvature a hinge guess predicts at ``p0``, and its standard deviation from the guess's covariance."""
+    xi_prior = np.asarray(twist_prior.twist_world, dtype=float)
+    c_prior = curvature_vector(xi_prior, p0, travel)
+    scale = np.linalg.norm(xi_prior[:3])
+    sigma_omega = np.sqrt(np.trace(np.asarray(twist_prior.covariance)[:3, :3]) / 2.0) / scale
+    return c_prior, float(sigma_omega * np.linalg.norm(c_prior)) + 1e-9

@@ -8,12 +8,15 @@ Usage:
 
 Per joint model (revolute, prismatic) the estimator keeps one iSAM2 instance. Each selected
 measurement adds its kinematic and articulation factors with initial values predicted by the current
-estimate (warm start) and runs one incremental update. While the graph is small, and whenever it has
+estimate (warm start) and runs one incremental update of the currently chosen model; the other model
+catches up with all its pending measurements in one update when the type is next re-selected. While the graph is small, and whenever it has
 grown by ``resolve_growth`` since the last time, every model is re-solved in batch from the
 closed-form starts plus the current estimate, and iSAM2 is rebuilt from that solution: the early,
 short-arc estimates are the ones most likely to sit in a poor local minimum, and the geometric
-schedule keeps the amortised cost per measurement constant. The joint type is re-selected (BIC) at
-every batch re-solve and every ``selection_every`` measurements. Robust (Huber) kinematic factors keep
+schedule keeps the amortised cost per measurement constant. The joint type is re-selected (by the
+configured rule, curvature evidence by default) at every batch re-solve and every ``selection_every``
+measurements. With an affordance prior, each model has a prior-free twin that is used only for that
+selection. Robust (Huber) kinematic factors keep
 a few outliers from flipping a converged estimate; a non-finite update is rolled back by a batch
 re-solve, so no NaN is ever returned.
 """
@@ -36,8 +39,9 @@ from screwgraph.estimator import (
     estimate_from_fits,
     fit_joint_model,
     fit_rigid,
+    model_fit_from_values,
 )
-from screwgraph.initial_guess import candidate_twists_world, project_thetas
+from screwgraph.initial_guess import MIN_LEVER_M, candidate_twists_world, project_thetas
 from screwgraph.joint_parameters import read_twist
 from screwgraph.measurement_selection import MeasurementSelector
 from screwgraph.trajectory import Trajectory
@@ -65,15 +69,27 @@ class OnlineConfig:
     relinearize_threshold: float = 0.01
 
 
+#: Extra iSAM2 iterations after a model catches up with several pending measurements at once.
+CATCH_UP_ITERATIONS = 2
+
+
 class _ModelState:
-    """One joint model's iSAM2 instance and its latest solution."""
+    """One joint model's iSAM2 instance, its data factors and its latest solution.
+
+    ``latest`` holds only what the next update needs (the joint parameters, ``T_world_B`` and the newest
+    angle): reading every variable back from iSAM2 after each update would cost more than the update.
+    ``full_values()`` computes the whole solution when model selection or a covariance needs it.
+    """
 
     def __init__(self, model: str, settings: ag.GraphSettings, relinearize_threshold: float):
         self.model, self.settings = model, settings
         self.relinearize_threshold = relinearize_threshold
         self.isam: gtsam.ISAM2 | None = None
         self.fit: ModelFit | None = None
-        self.values: gtsam.Values | None = None
+        self.latest: gtsam.Values | None = None
+        self.data = gtsam.NonlinearFactorGraph()
+        self.n = 0  # measurements in the graph
+        self._full: gtsam.Values | None = None
 
     def reset(self, fit: ModelFit) -> None:
         params = gtsam.ISAM2Params()
@@ -83,29 +99,76 @@ class _ModelState:
         params.relinearizeSkip = 10
         self.isam = gtsam.ISAM2(params)
         self.isam.update(fit.graph, fit.values)
-        self.values, self.fit = fit.values, fit
+        self.latest, self._full, self.fit = fit.values, fit.values, fit
+        self.data = gtsam.NonlinearFactorGraph(fit.data)
+        self.n = fit.thetas.size
 
     def twist_and_ref(self) -> tuple[np.ndarray, gtsam.Pose3]:
-        return read_twist(self.model, self.values, ag.KEY_XI), self.values.atPose3(ag.KEY_REF)
+        return read_twist(self.model, self.latest, ag.KEY_XI), self.latest.atPose3(ag.KEY_REF)
 
-    def add(self, trajectory: Trajectory, k: int, previous_theta: float) -> bool:
-        """One incremental update with measurement k; False if it produced a non-finite estimate."""
+    def last_theta(self) -> float:
+        return self.latest.atDouble(ag.key_theta(self.n - 1)) if self.n > 1 else 0.0
+
+    def full_values(self) -> gtsam.Values:
+        if self._full is None:
+            self._full = self.isam.calculateBestEstimate()
+        return self._full
+
+    def add(self, trajectory: Trajectory, indices: list[int]) -> bool:
+        """One incremental update with measurements ``indices`` (the next ones, in order); False if non-finite."""
         xi_ref, T_world_ref = self.twist_and_ref()
-        theta = _continue_angle(project_thetas(trajectory, [0, k], T_world_ref, xi_ref), previous_theta, self.model, xi_ref)
-        new_values = gtsam.Values()
-        ag.insert_measurement_values(new_values, self.settings, trajectory, k, T_world_ref, xi_ref, theta)
-        self.isam.update(ag.data_factors(self.model, self.settings, trajectory, [k]), new_values)
-        values = self.isam.calculateEstimate()
-        xi, T = read_twist(self.model, values, ag.KEY_XI), values.atPose3(ag.KEY_REF)
+        thetas = _project_new(trajectory, indices, T_world_ref, xi_ref)
+        new_values, previous = gtsam.Values(), self.last_theta()
+        for k, theta in zip(indices, thetas):
+            previous = _continue_angle(float(theta), previous, self.model, xi_ref)
+            ag.insert_measurement_values(new_values, self.settings, trajectory, k, T_world_ref, xi_ref, previous)
+        factors = ag.data_factors(self.model, self.settings, trajectory, indices)
+        self.isam.update(factors, new_values)
+        # A catch-up of several measurements moves the solution further than one Gauss-Newton step.
+        for _ in range(CATCH_UP_ITERATIONS if len(indices) > 1 else 0):
+            self.isam.update()
+        latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(indices[-1])])
+        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
         if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
             return False
-        self.values = values
+        self.data.push_back(factors)
+        self.latest, self._full, self.n = latest, None, indices[-1] + 1
         return True
 
+    def fit_now(self, with_error: bool = True) -> ModelFit:
+        """The current solution as a ModelFit (``data_error`` NaN unless ``with_error``)."""
+        return model_fit_from_values(self.model, self.settings, self.n, self.full_values(),
+                                     self.data if with_error else None)
 
-def _continue_angle(thetas: np.ndarray, previous: float, model: str, xi_ref: np.ndarray) -> float:
-    """The projected angle of the new measurement, unwrapped next to the previous one."""
-    theta = float(thetas[1] - thetas[0])
+
+def _project_new(trajectory: Trajectory, indices: list[int], T_world_ref: gtsam.Pose3, xi_ref: np.ndarray) -> np.ndarray:
+    """Angles of new measurements relative to measurement 0 (the hot path of an update).
+
+    The same projection as ``initial_guess.project_thetas`` for the common case of one new measurement
+    well away from the axis, written with a handful of 3-vector operations; anything else goes to it.
+    """
+    if len(indices) != 1:
+        thetas = project_thetas(trajectory, [0, *indices], T_world_ref, xi_ref)
+        return thetas[1:] - thetas[0]
+    R, t = T_world_ref.rotation().matrix(), T_world_ref.translation()
+    omega = R @ xi_ref[:3]
+    v = R @ xi_ref[3:] + np.cross(t, omega)
+    n_omega = float(np.sqrt(omega @ omega))
+    p0, pk = trajectory.positions_world[0], trajectory.positions_world[indices[0]]
+    if n_omega < 1e-3 * max(float(np.sqrt(v @ v)), 1e-12):
+        return np.array([(pk - p0) @ v / (v @ v)])
+    axis = omega / n_omega
+    q = np.cross(omega, v) / n_omega**2
+    r0, rk = p0 - q, pk - q
+    r0, rk = r0 - (r0 @ axis) * axis, rk - (rk @ axis) * axis
+    if min(r0 @ r0, rk @ rk) <= MIN_LEVER_M**2:
+        thetas = project_thetas(trajectory, [0, *indices], T_world_ref, xi_ref)
+        return thetas[1:] - thetas[0]
+    return np.array([np.arctan2(np.cross(r0, rk) @ axis, rk @ r0) / n_omega])
+
+
+def _continue_angle(theta: float, previous: float, model: str, xi_ref: np.ndarray) -> float:
+    """The projected angle of a new measurement, unwrapped next to the previous one."""
     if model == "revolute":
         period = 2 * np.pi / max(np.linalg.norm(xi_ref[:3]), 1e-12)
         theta = previous + (theta - previous + period / 2) % period - period / 2
@@ -119,16 +182,21 @@ class OnlineArticulationEstimator:
 
     def __init__(self, config: OnlineConfig = OnlineConfig(), prior: TwistPrior | None = None,
                  position_only: bool = False, type_prior: dict[str, float] | None = None):
-        if config.estimator.type_rule != "bic":
-            raise InputError("the online estimator selects the joint type by BIC; use type_rule='bic'")
+        if config.estimator.type_rule not in ("evidence", "bic"):
+            raise InputError("the online estimator fits revolute and prismatic models and needs type_rule "
+                             f"'evidence' or 'bic'; got {config.estimator.type_rule!r}")
         self.config, self.prior, self.type_prior = config, prior, type_prior
         self.position_only = position_only
         self.selector = MeasurementSelector(config.min_distance_m, np.deg2rad(config.min_angle_deg))
         settings = config.estimator.graph_settings(position_only)
         self._states = {m: _ModelState(m, settings, config.relinearize_threshold) for m in self.MODELS}
-        self._positions: list[np.ndarray] = []
-        self._quaternions: list[np.ndarray] = []
-        self._times: list[float] = []
+        # With an affordance prior, the type is chosen on maximum-likelihood twins of the models: a prior
+        # that pulls its model's fit away from the data must not count against that model.
+        self._ml_states = {} if prior is None else {
+            m: _ModelState(m, settings, config.relinearize_threshold) for m in self.MODELS}
+        # Growing buffers (capacity doubles), so that the trajectory so far is a view, not a copy.
+        self._buffer = np.empty((64, 8))  # x y z qx qy qz qw t
+        self._n = 0
         self._last_resolve_n = 0
         self._estimate: ArticulationEstimate | None = None
         self._since_selection = 0
@@ -140,12 +208,16 @@ class OnlineArticulationEstimator:
 
     @property
     def n_measurements(self) -> int:
-        return len(self._positions)
+        return self._n
 
     def trajectory(self) -> Trajectory:
         """The selected measurements so far."""
-        quats = None if self.position_only else np.array(self._quaternions).reshape(-1, 4)
-        return Trajectory(np.array(self._positions).reshape(-1, 3), quats, None, "online")
+        rows = self._buffer[:self._n]
+        return Trajectory(rows[:, :3], None if self.position_only else rows[:, 3:7], None, "online")
+
+    @property
+    def _first_position(self) -> np.ndarray:
+        return self._buffer[0, :3]
 
     def add_pose(self, T_world_ee: gtsam.Pose3, t: float | None = None) -> bool:
         """Offer one measured grasp pose; returns True if it was selected and the graph updated."""
@@ -157,8 +229,7 @@ class OnlineArticulationEstimator:
         if not self.selector.accept(p, T_world_ee.rotation()):
             return False
         q = T_world_ee.rotation().toQuaternion()
-        self._quaternions.append(np.array([q.x(), q.y(), q.z(), q.w()]))
-        return self._add(p, t)
+        return self._add(p, t, (q.x(), q.y(), q.z(), q.w()))
 
     def add_position(self, p_world_ee, t: float | None = None) -> bool:
         """Offer one measured grasp position (position-only estimator)."""
@@ -171,10 +242,12 @@ class OnlineArticulationEstimator:
             return False
         return self._add(p, t)
 
-    def _add(self, p: np.ndarray, t: float | None) -> bool:
+    def _add(self, p: np.ndarray, t: float | None, q_xyzw=(0.0, 0.0, 0.0, 1.0)) -> bool:
         start = time.perf_counter()
-        self._positions.append(p)
-        self._times.append(np.nan if t is None else float(t))
+        if self._n == self._buffer.shape[0]:
+            self._buffer = np.concatenate([self._buffer, np.empty_like(self._buffer)])
+        self._buffer[self._n] = (*p, *q_xyzw, np.nan if t is None else float(t))
+        self._n += 1
         n = self.n_measurements
         if n >= 3:
             due = n >= self._last_resolve_n * self.config.resolve_growth and n <= self.config.max_resolve_measurements
@@ -186,17 +259,24 @@ class OnlineArticulationEstimator:
         return True
 
     def _incremental_update(self) -> None:
-        trajectory, k = self.trajectory(), self.n_measurements - 1
-        for state in self._states.values():
-            previous = state.values.atDouble(ag.key_theta(k - 1)) if k > 1 else 0.0
-            if not state.add(trajectory, k, previous):
-                self.solve_batch()  # roll back a non-finite update
-                return
+        """Update the chosen model (and its maximum-likelihood twin) now; the others catch up at selection."""
+        k = self.n_measurements - 1
         self._since_selection += 1
         if self._since_selection >= self.config.selection_every:
             self._select()
-        else:
-            self._stale = True
+            return
+        self._stale = True
+        if self._chosen != "rigid":
+            chosen = [self._states[self._chosen]] + ([self._ml_states[self._chosen]] if self._ml_states else [])
+            if not self._catch_up(chosen, k):
+                self.solve_batch()  # roll back a non-finite update
+
+    def _catch_up(self, states, k: int) -> bool:
+        trajectory = self.trajectory()
+        for state in states:
+            if state.n <= k and not state.add(trajectory, list(range(state.n, k + 1))):
+                return False
+        return True
 
     def solve_batch(self) -> ArticulationEstimate:
         """Re-solve every model in batch (warm-started) and rebuild iSAM2 from the solutions."""
@@ -204,28 +284,36 @@ class OnlineArticulationEstimator:
         if len(trajectory) < 3:
             raise InputError(f"need at least 3 selected measurements for an estimate; have {len(trajectory)}")
         starts = candidate_twists_world(trajectory)
-        for state in self._states.values():
-            if state.values is not None:
-                starts.append(state.fit.twist_world if state.fit is not None else None)
+        for state in self._all_states():
+            if state.latest is not None:
+                starts.append(state.fit.twist_world)
                 starts.append(_current_twist_world(state))
-            fit = fit_joint_model(state.model, trajectory, self.config.estimator, self.prior,
-                                  [s for s in starts if s is not None])
-            state.reset(fit)
+        for model, state in self._states.items():
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, starts))
+        for model, state in self._ml_states.items():
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts))
         self._last_resolve_n = len(trajectory)
         self.batch_resolves += 1
         self._select()
         return self._estimate
 
-    def _current_fits(self) -> dict[str, ModelFit]:
-        trajectory = self.trajectory()
-        fits = {"rigid": fit_rigid(trajectory, self.config.estimator)}
-        for model, state in self._states.items():
-            fits[model] = _fit_from_values(state, trajectory)
-        return fits
+    def _all_states(self) -> list[_ModelState]:
+        return list(self._states.values()) + list(self._ml_states.values())
 
     def _select(self) -> None:
-        fits = self._current_fits()
-        self._estimate = estimate_from_fits(fits, self._positions[0], "bic", self.type_prior, covariance=False)
+        """Bring every model up to date and re-select the joint type."""
+        if not self._catch_up(self._all_states(), self.n_measurements - 1):
+            self.solve_batch()
+            return
+        trajectory = self.trajectory()
+        rigid = fit_rigid(trajectory, self.config.estimator)
+        fits = {"rigid": rigid, **{m: s.fit_now() for m, s in (self._ml_states or self._states).items()}}
+        report = fits if not self._ml_states else {
+            "rigid": rigid, **{m: s.fit_now(with_error=False) for m, s in self._states.items()}}
+        self._estimate = estimate_from_fits(fits, self._first_position, self.config.estimator.type_rule, self.type_prior,
+                                            covariance=False, config=self.config.estimator,
+                                            has_orientation=not self.position_only, report_fits=report,
+                                            twist_prior=self.prior)
         self._chosen = self._estimate.joint_type.value
         self._since_selection = 0
         self._stale = False
@@ -235,9 +323,8 @@ class OnlineArticulationEstimator:
         self._stale = False
         if self._chosen == "rigid":
             return
-        state = self._states[self._chosen]
-        fit = _fit_from_values(state, self.trajectory(), with_error=False)
-        self._estimate = estimate_from_fits({self._chosen: fit}, self._positions[0], "fixed",
+        fit = self._states[self._chosen].fit_now(with_error=False)
+        self._estimate = estimate_from_fits({self._chosen: fit}, self._first_position, "fixed",
                                             None, covariance=False, probabilities=self._estimate.type_probabilities)
 
     def twist_world(self) -> np.ndarray | None:
@@ -260,23 +347,10 @@ class OnlineArticulationEstimator:
             return self._estimate
         state = self._states[self._estimate.joint_type.value]
         joint = state.isam.jointMarginalCovariance([ag.KEY_XI, ag.KEY_REF]).fullMatrix()
-        fit = _fit_from_values(state, self.trajectory(), with_error=False)
-        return estimate_from_fits({fit.model: fit}, self._positions[0], "fixed", None,
+        return estimate_from_fits({state.model: state.fit_now(with_error=False)}, self._first_position, "fixed", None,
                                   probabilities=self._estimate.type_probabilities, joint_covariance=joint)
 
 
 def _current_twist_world(state: _ModelState) -> np.ndarray:
     xi_ref, T_world_ref = state.twist_and_ref()
     return T_world_ref.AdjointMap() @ xi_ref
-
-
-def _fit_from_values(state: _ModelState, trajectory: Trajectory, with_error: bool = True) -> ModelFit:
-    values, n = state.values, len(trajectory)
-    thetas = np.array([0.0] + [values.atDouble(ag.key_theta(k)) for k in range(1, n)])
-    dim = ag.data_dimension(state.settings)
-    error = 0.0
-    if with_error:
-        error = float(ag.data_factors(state.model, state.settings, trajectory, range(n)).error(values))
-    ref_dof = 3 if state.settings.position_only else 6
-    return ModelFit(state.model, values.atPose3(ag.KEY_REF), read_twist(state.model, values, ag.KEY_XI), thetas,
-                    error, ag.MODEL_DOF[state.model] + ref_dof, dim * n, n - 1, dim, None, values)

@@ -7,7 +7,8 @@ Two studies, as in the paper's Fig. 5: (1) fixed windows -- the first 0.5, 1, 2,
 door (drawers: the same arc length as a 0.45 m door), ``WINDOW_MEASUREMENTS`` evenly spaced poses;
 (2) N = 2 .. 20 poses evenly spaced over the whole range (doors 90 degrees, drawers 0.40 m). Score:
 tangent similarity over the path to 90 degrees / 0.40 m, and joint-type accuracy. Methods: this
-estimator with BIC model selection and with the paper's ``|omega| < 0.01`` rule, the two-pose
+estimator with its default type rule (curvature evidence), with BIC model selection and with the
+paper's ``|omega| < 0.01`` rule, the two-pose
 shortcut ``Log(T_0^-1 T_last)`` and a Sturm-style circle/line fit. Writes ``results.json``,
 ``results.md`` and one PNG per noise profile into ``--out``.
 """
@@ -36,7 +37,7 @@ N_STUDY = tuple(range(2, 21))
 DOOR_RANGE_RAD = np.pi / 2
 DRAWER_RANGE_M = 0.40
 REFERENCE_RADIUS_M = 0.45
-METHODS = ("screwgraph-bic", "screwgraph-paper", "two-pose", "sturm")
+METHODS = ("screwgraph", "screwgraph-bic", "screwgraph-paper", "two-pose", "sturm")
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ def run_methods(trajectory: Trajectory, noise: MeasurementNoise, truth_motion, t
 
 def _run_method(method: str, trajectory: Trajectory, noise: MeasurementNoise) -> tuple[np.ndarray, str]:
     if method.startswith("screwgraph"):
-        rule = "bic" if method.endswith("bic") else "paper"
+        rule = {"screwgraph": "evidence", "screwgraph-bic": "bic", "screwgraph-paper": "paper"}[method]
         est = estimate_articulation(trajectory, EstimatorConfig(noise=noise, type_rule=rule))
         return est.twist_world, est.joint_type.value
     if method == "two-pose":

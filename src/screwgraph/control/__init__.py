@@ -1,0 +1,14 @@
+"""The control layer: kinematics, differential IK, the opening schedule, priors and the opening controller.
+
+The controller sees the robot only through :class:`screwgraph.robot_interface.RobotInterface` (encoders in,
+impedance set points out) and the robot's *description* (:mod:`screwgraph.iiwa_model`), which it compiles
+into a robot-only MuJoCo model used purely as a kinematics library. Nothing here imports the simulator
+(:mod:`screwgraph.world`), so the same code could drive a real iiwa.
+
+Modules:
+    robot_kinematics   forward kinematics of the TCP from measured joint angles (``T_world_grasp``)
+    differential_ik    one QP step of differential IK (mink + daqp) with position and velocity bounds
+    opening_schedule   the paper's ``theta_{t+1} = theta_t + g_v dt`` schedule, anchored to the progress
+    prior_source       starting guesses of the twist: none, truth, wrong, noisy
+    opening_controller approach, pre-grasp, grasp, close the gripper, open in closed loop at 100 Hz
+"""

@@ -1,0 +1,90 @@
+"""Forward kinematics of the TCP from measured joint angles: ``T_world_grasp(q)``.
+
+Every measurement the estimator receives comes from here, encoders through forward kinematics, never from
+a simulator's object state (the paper's "kinematic sensing"). The kinematics model is compiled from the
+robot's description (:func:`screwgraph.iiwa_model.iiwa_spec`) with the finger joints, the finger tendon,
+their equality and all actuators removed: what is left is the 7-dof arm with the gripper welded to the
+flange, and the TCP site ``grasp`` on the gripper body, which the fingers do not move. ``mj_kinematics``
+on a private ``MjData`` evaluates it (a few microseconds).
+
+Frames: the model's world is the robot base; ``T_world_base`` (given once, e.g. from the scene or a
+calibration) places it in the world, so ``T_world_grasp = T_world_base @ T_base_grasp(q)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from screwgraph.errors import InputError
+from screwgraph.iiwa_model import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRASP_SITE, iiwa_spec
+
+
+def arm_kinematics_model() -> mujoco.MjModel:
+    """The robot-only kinematics model: 7 arm joints (qpos = the arm's joint angles), fingers welded."""
+    spec = iiwa_spec()
+    for element in [*spec.equalities, *spec.actuators, *spec.tendons]:
+        spec.delete(element)
+    for name in FINGER_JOINT_NAMES:
+        spec.delete(spec.joint(name))
+    model = spec.compile()
+    names = tuple(model.joint(i).name for i in range(model.njnt))
+    if names != ARM_JOINT_NAMES or model.nq != len(ARM_JOINT_NAMES):
+        raise InputError(f"the robot description's joints are {names}, expected exactly {ARM_JOINT_NAMES}")
+    return model
+
+
+def base_pose_world(position_world_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> np.ndarray:
+    """``T_world_base`` of a base standing upright at ``position_world_m`` turned by ``yaw_rad`` about z."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T_world_base = np.eye(4)
+    T_world_base[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T_world_base[:3, 3] = np.asarray(position_world_m, dtype=float)
+    return T_world_base
+
+
+def _check_pose(T: np.ndarray, what: str) -> np.ndarray:
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError(f"{what} must be a finite 4x4 homogeneous matrix, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise InputError(f"{what} must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+    return T
+
+
+class RobotKinematics:
+    """Forward kinematics of the iiwa's TCP (site ``grasp``) in the world frame.
+
+    Args:
+        T_world_base: 4x4 pose of the robot base in the world (default: the base is the world origin).
+    """
+
+    def __init__(self, T_world_base: np.ndarray | None = None):
+        self.model = arm_kinematics_model()
+        self._data = mujoco.MjData(self.model)
+        self._site = self.model.site(GRASP_SITE).id
+        self.T_world_base = np.eye(4) if T_world_base is None else _check_pose(T_world_base, "T_world_base")
+        self.T_base_world = np.linalg.inv(self.T_world_base)
+
+    @property
+    def n_joints(self) -> int:
+        return self.model.nq
+
+    def T_base_grasp(self, q_rad: np.ndarray) -> np.ndarray:
+        """TCP pose in the robot base frame for joint angles ``q_rad`` (7,), 4x4."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+            raise InputError(f"q_rad must be {self.model.nq} finite joint angles, got {q_rad!r}")
+        self._data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self._data)
+        T_base_grasp = np.eye(4)
+        T_base_grasp[:3, :3] = self._data.site_xmat[self._site].reshape(3, 3)
+        T_base_grasp[:3, 3] = self._data.site_xpos[self._site]
+        return T_base_grasp
+
+    def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
+        """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""
+        return self.T_world_base @ self.T_base_grasp(q_rad)
