@@ -3,8 +3,12 @@
 Usage:
     screwgraph estimate                       # the bundled example door trajectory
     screwgraph estimate FILE [--json]         # CSV (t,x,y,z,qx,qy,qz,qw) or 'x y z [qx qy qz qw]' rows
+    screwgraph open [--scene FILE | --object FILE.xml --handle-site NAME] [--door N] [--prior none|truth|wrong|noisy]
+                    [--seed S] [--json] [--video PATH.gif]
     screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
+    screwgraph experiment full-system [--trials 20] [--prior wrong] [--out results/full-system]
     screwgraph bench estimator [--out results/bench-estimator.json]
+    screwgraph bench sim [--out results/bench-sim.json]
 
 Errors in the input (a bad file, a bad option) print one line on stderr and exit with code 2.
 """
@@ -50,6 +54,14 @@ def _experiment_parser(sub) -> None:
     hg.add_argument("--out", default="results/hand-guiding", help="folder for JSON, Markdown and PNG")
     hg.add_argument("--no-real", action="store_true", help="skip the study on ../shared/data/real")
     hg.add_argument("--real-dir", default=None, help="folder of the real recordings (default ../shared/data/real)")
+    fs = which.add_parser("full-system", help="the robot opens look-alike fronts from a starting guess (paper Sec. V-C)")
+    fs.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    fs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="wrong",
+                    help="starting guess of the joint (default wrong)")
+    fs.add_argument("--kinds", default="left,right,drawer,top,bottom,slider",
+                    help="front kinds the trials cycle through (comma-separated)")
+    fs.add_argument("--seed", type=int, default=0)
+    fs.add_argument("--out", default="results/full-system", help="folder for JSON and Markdown")
 
 
 def _bench_parser(sub) -> None:
@@ -59,12 +71,19 @@ def _bench_parser(sub) -> None:
     be.add_argument("--sizes", default="50,200,1000", help="graph sizes (selected measurements)")
     be.add_argument("--out", default="results/bench-estimator.json")
     be.add_argument("--seed", type=int, default=0)
+    bs = which.add_parser("sim", help="closed-loop simulation speed (real-time factor) on one core")
+    bs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="none")
+    bs.add_argument("--seed", type=int, default=0)
+    bs.add_argument("--out", default="results/bench-sim.json")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="screwgraph", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _estimate_parser(sub)
+    from screwgraph.experiments import open_command
+
+    open_command.add_parser(sub)
     _experiment_parser(sub)
     _bench_parser(sub)
     return parser
@@ -137,11 +156,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "estimate":
             return run_estimate(args)
+        if args.command == "open":
+            from screwgraph.experiments.open_command import run_from_args
+            return run_from_args(args)
         if args.command == "experiment":
-            from screwgraph.experiments.hand_guiding import run_from_args
+            if args.experiment == "full-system":
+                from screwgraph.experiments.full_system import run_from_args
+            else:
+                from screwgraph.experiments.hand_guiding import run_from_args
             return run_from_args(args)
         if args.command == "bench":
-            from screwgraph.bench_estimator import run_from_args as bench
+            if args.bench == "sim":
+                from screwgraph.bench_sim import run_from_args as bench
+            else:
+                from screwgraph.bench_estimator import run_from_args as bench
             return bench(args)
     except ScrewgraphError as err:
         print(f"screwgraph: error: {err}", file=sys.stderr)

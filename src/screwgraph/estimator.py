@@ -245,10 +245,12 @@ def fit_rigid(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig(
     noise = settings.kinematic_noise()
     for k in range(len(trajectory)):
         data.add(ag.measurement_factor(settings, trajectory, k, noise, key=ag.KEY_REF))
-    T_world_ref = reference_pose_guess(trajectory)
+    T_first = reference_pose_guess(trajectory)
     graph = gtsam.NonlinearFactorGraph(data)
     if settings.position_only:
-        graph.add(ag.rotation_gauge_prior(T_world_ref))
+        graph.add(ag.rotation_gauge_prior(T_first))
+    # Start at the mean position (and the first rotation): LM then converges in a few iterations.
+    T_world_ref = gtsam.Pose3(T_first.rotation(), trajectory.positions_world.mean(axis=0))
     values = gtsam.Values()
     values.insert(ag.KEY_REF, T_world_ref)
     result, _ = _solve(graph, values, 20)

@@ -56,7 +56,8 @@ class OnlineConfig:
         min_distance_m, min_angle_deg: measurement selection thresholds (paper: 2 mm, 0.5 degrees).
         resolve_growth: batch re-solve whenever the graph has grown by this factor.
         max_resolve_measurements: no scheduled batch re-solves beyond this many measurements.
-        selection_every: re-select the joint type every this many measurements between re-solves.
+        selection_every: re-select the joint type every this many measurements between re-solves (or every
+            n / 10 once the graph holds n > 10 * selection_every measurements).
         relinearize_threshold: iSAM2 relinearisation threshold.
     """
 
@@ -262,7 +263,8 @@ class OnlineArticulationEstimator:
         """Update the chosen model (and its maximum-likelihood twin) now; the others catch up at selection."""
         k = self.n_measurements - 1
         self._since_selection += 1
-        if self._since_selection >= self.config.selection_every:
+        # The evidence for a type changes by O(1/n) per measurement, so long streams re-select less often.
+        if self._since_selection >= max(self.config.selection_every, self.n_measurements // 10):
             self._select()
             return
         self._stale = True

@@ -88,3 +88,15 @@ class RobotKinematics:
     def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
         """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""
         return self.T_world_base @ self.T_base_grasp(q_rad)
+
+    def jacobian_world(self, q_rad: np.ndarray) -> np.ndarray:
+        """(6, 7) TCP Jacobian in the world frame, rows ``[omega, v]`` (GTSAM's twist order), at the TCP.
+
+        ``[omega; v] = J qdot``: the TCP's angular velocity and the linear velocity of the TCP point.
+        """
+        self.T_base_grasp(q_rad)
+        mujoco.mj_comPos(self.model, self._data)
+        jac_v, jac_w = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
+        mujoco.mj_jacSite(self.model, self._data, jac_v, jac_w, self._site)
+        R = self.T_world_base[:3, :3]
+        return np.vstack([R @ jac_w, R @ jac_v])

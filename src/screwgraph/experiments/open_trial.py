@@ -1,0 +1,306 @@
+"""The paper's full-system experiment (Sec. V-C) in simulation: grasp a handle and open the front in closed loop.
+
+Usage:
+    from screwgraph.experiments.open_trial import TrialConfig, run_trial
+    result = run_trial(TrialConfig(front="front_a", prior="wrong", seed=0))
+    print(result.success, result.opened, result.unit, result.failure)
+
+One trial: build the scene with the iiwa (:class:`~screwgraph.world.sim_world.SimWorld`), draw the
+starting guess (:mod:`screwgraph.control.prior_source`), and let the
+:class:`~screwgraph.control.opening_controller.OpeningController` approach, grasp and open the front
+with the online estimator in the loop; the estimator sees only poses from encoders through forward
+kinematics. The simulator is consulted only to place the handle (the paper's user click), to draw
+priors from the truth, and to score: how far the front opened, whether the grasp slipped or was lost,
+whether any joint left its range or exceeded its datasheet speed, and the tangent similarity of the
+final estimate against the true joint over ``[0, target]``.
+
+Target: hinged fronts must open at least ``target_rad`` (60 deg); drawers and sliders
+``min(target_m, target_travel_fraction x travel)`` (25 cm or 80 % of the travel).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from screwgraph.control.opening_controller import OpeningConfig, OpeningController
+from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_KINDS, make_prior
+from screwgraph.control.robot_kinematics import RobotKinematics
+from screwgraph.errors import InputError
+from screwgraph.estimator import EstimatorConfig
+from screwgraph.iiwa_model import JOINT_LIMITS
+from screwgraph.metrics import tangent_similarity
+from screwgraph.noise_profile import MeasurementNoise
+from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
+from screwgraph.screw import JointType
+from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
+from screwgraph.world.sim_world import SimWorld
+
+FAILURES = ("unreachable", "grasp_failed", "slipped", "timeout", "no_motion", "stopped_short")
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """One closed-loop opening trial.
+
+    Attributes:
+        scene: the world.
+        front: the front to open (None: the scene's first front).
+        prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy``.
+        seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
+        time_limit_s: simulated time before the trial is called a ``timeout``.
+        target_rad: opening a hinged front must reach.
+        target_m, target_travel_fraction: a sliding front must reach ``min(target_m, fraction x travel)``.
+        noise_angle_deg: tilt of a ``noisy`` prior.
+        prior_sigma: standard deviation of the prior's isotropic covariance.
+        measurement_noise: the estimator's noise model of one measured grasp pose. Encoders through
+            forward kinematics are exact to 0.1 mm, but the grasp of a round bar is not rigid about the
+            bar's axis: with a hinge parallel to the bar and a wrong estimate, the bar turns between the
+            pads and the measured orientation lags the front by up to about 10 deg. Hence 1 mm and 5 deg
+            (with the estimator's default 0.5 deg, the trials still succeed but need several costly
+            re-solves: 30-45 s of CPU instead of 4-8 s for the wrong-prior door and flap).
+        max_resolve_measurements: the online estimator's last scheduled batch re-solve (its
+            ``OnlineConfig.max_resolve_measurements``; iSAM2 alone beyond). A batch re-solve costs about
+            0.8 s of CPU at 12 measurements and 10 s at 93 with a prior (mid-2020s x86 core), all of it
+            inside one control cycle here; 20 keeps a trial faster than real time.
+        encoder_noise_rad: Gaussian noise added to the simulated encoders.
+        controller: the opening controller's settings (stiffness, speeds, limits).
+        frame_rate_hz: how often ``on_frame`` is called.
+        slip_distance_m: a TCP-to-handle distance that grows by more than this during the opening
+            means the grasp slipped.
+        grasp_lost_time_s: both pads off the bar for this long during the opening means the grasp is lost.
+    """
+
+    scene: SceneDescription = DEFAULT_SCENE
+    front: str | None = None
+    prior: str = "none"
+    seed: int = 0
+    time_limit_s: float = 30.0
+    target_rad: float = float(np.deg2rad(60.0))
+    target_m: float = 0.25
+    target_travel_fraction: float = 0.8
+    noise_angle_deg: float = 15.0
+    prior_sigma: float = DEFAULT_PRIOR_SIGMA
+    measurement_noise: MeasurementNoise = field(default_factory=lambda: MeasurementNoise(1e-3, float(np.deg2rad(5.0))))
+    max_resolve_measurements: int = 20
+    encoder_noise_rad: float = 0.0
+    controller: OpeningConfig = field(default_factory=OpeningConfig)
+    frame_rate_hz: float = 25.0
+    slip_distance_m: float = 0.01
+    grasp_lost_time_s: float = 0.2
+
+    def __post_init__(self):
+        if not isinstance(self.scene, SceneDescription):
+            raise InputError(f"TrialConfig.scene must be a SceneDescription, got {type(self.scene).__name__}")
+        names = self.scene.front_names()
+        if not names:
+            raise InputError("TrialConfig.scene has no fronts to open")
+        if self.front is not None and self.front not in names:
+            raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
+        if self.prior not in PRIOR_KINDS:
+            raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_KINDS)}")
+        for name in ("time_limit_s", "target_rad", "target_m", "frame_rate_hz", "slip_distance_m",
+                     "grasp_lost_time_s", "prior_sigma"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise InputError(f"TrialConfig.{name} must be a positive number, got {value!r}")
+        if isinstance(self.max_resolve_measurements, bool) or not isinstance(self.max_resolve_measurements, int) \
+                or self.max_resolve_measurements < 3:
+            raise InputError(f"TrialConfig.max_resolve_measurements must be an integer >= 3, got "
+                             f"{self.max_resolve_measurements!r}")
+        if not 0.0 < self.target_travel_fraction <= 1.0:
+            raise InputError(f"TrialConfig.target_travel_fraction must be in (0, 1], got {self.target_travel_fraction!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise InputError(f"TrialConfig.seed must be an integer, got {self.seed!r}")
+
+    @property
+    def front_name(self) -> str:
+        return self.front if self.front is not None else self.scene.front_names()[0]
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """The outcome of one trial (units: rad for hinged fronts, m for sliding ones; seconds)."""
+
+    front: str
+    front_kind: str
+    success: bool
+    opened: float  # the largest opening reached
+    opened_final: float
+    target: float
+    unit: str
+    joint_type_true: str
+    truth_twist_world: list  # (6,) the true normalised twist [omega, v], +theta opens
+    joint_type_est: str | None
+    tangent_similarity: float  # final estimate vs truth over [0, target]; nan without an estimate
+    slipped: bool
+    grasp_lost: bool
+    limit_violations: int  # control cycles with a joint beyond its range
+    velocity_violations: int  # control cycles with a joint (or its set point) faster than the datasheet
+    max_speed_fraction: float  # the largest |qdot| / datasheet speed seen
+    sim_time_s: float
+    wall_time_s: float
+    failure: str | None
+    prior: str
+    prior_type: str | None
+    prior_wrong: bool
+    prior_description: str
+    seed: int
+    n_measurements: int
+    cpu_time_s: float = 0.0  # CPU seconds of the whole trial (this process), robust to other load
+    estimator_cpu_s: float = 0.0  # CPU seconds inside the estimator's calls
+    forced_resolves: int = 0  # batch re-solves the controller's supervisor asked for
+    events: list = field(default_factory=list)  # (t, phase or event)
+    history: list = field(default_factory=list)  # dicts: t, joint_type, twist, theta, type_probabilities,
+    #                                              n_measurements, twist_source, theta_target, opened (truth)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    @property
+    def cpu_realtime_factor(self) -> float:
+        """Simulated seconds per CPU second (independent of other load on the machine)."""
+        return self.sim_time_s / self.cpu_time_s if self.cpu_time_s > 0 else float("inf")
+
+    def summary(self) -> str:
+        """One line for people: outcome, opening, estimate and speed."""
+        scale, unit = (180.0 / np.pi, "deg") if self.unit == "rad" else (100.0, "cm")
+        outcome = "opened" if self.success else f"FAILED ({self.failure})"
+        similarity = "n/a" if not np.isfinite(self.tangent_similarity) else f"{self.tangent_similarity:.3f}"
+        return (f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f} of "
+                f"{scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true {self.joint_type_true}), "
+                f"tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated in {self.wall_time_s:.1f} s")
+
+    def to_json_dict(self) -> dict:
+        out = asdict(self)
+        out["events"] = [[float(t), str(e)] for t, e in self.events]
+        out["tangent_similarity"] = None if not np.isfinite(self.tangent_similarity) else self.tangent_similarity
+        out["realtime_factor"] = self.realtime_factor
+        out["cpu_realtime_factor"] = self.cpu_realtime_factor
+        return out
+
+
+def trial_target(world: SimWorld, front: str, config: TrialConfig) -> tuple[float, str]:
+    """(target opening, unit) of ``front``: see the module docstring."""
+    if world.front_spec(front).hinged:
+        return config.target_rad, "rad"
+    travel = world.front_range(front)[1]
+    return min(config.target_m, config.target_travel_fraction * travel), "m"
+
+
+class _Scorer:
+    """Counts violations and watches the grasp, once per control cycle."""
+
+    def __init__(self, world: SimWorld, front: str, config: TrialConfig):
+        self.world, self.front, self.config = world, front, config
+        self.limit_violations = self.velocity_violations = 0
+        self.max_speed_fraction = 0.0
+        self.opened = 0.0
+        self.slipped = self.grasp_lost = False
+        self._distance0: float | None = None
+        self._off_since: float | None = None
+
+    def update(self, controller: OpeningController, q_cmd_prev: np.ndarray) -> None:
+        robot, dt = self.world.robot, controller.config.dt_s
+        q, qdot = robot.joint_positions(), robot.joint_velocities()
+        if np.any(q < JOINT_LIMITS.lower_rad) or np.any(q > JOINT_LIMITS.upper_rad):
+            self.limit_violations += 1
+        fraction = max(float(np.max(np.abs(qdot) / JOINT_LIMITS.velocity_rad_s)),
+                       float(np.max(np.abs(controller.q_cmd - q_cmd_prev) / dt / JOINT_LIMITS.velocity_rad_s)))
+        self.max_speed_fraction = max(self.max_speed_fraction, fraction)
+        self.velocity_violations += int(fraction > 1.0)
+        self.opened = max(self.opened, self.world.front_opening(self.front))
+        if controller.phase in ("open", "done"):
+            self._watch_grasp(robot.time_s())
+
+    def _watch_grasp(self, t: float) -> None:
+        check = self.world.grasp_check(self.front)
+        if self._distance0 is None:
+            self._distance0 = check.tcp_to_handle_m
+        if check.tcp_to_handle_m - self._distance0 > self.config.slip_distance_m:
+            self.slipped = True
+        if check.both_pads_touching:
+            self._off_since = None
+        elif self._off_since is None:
+            self._off_since = t
+        elif t - self._off_since > self.config.grasp_lost_time_s:
+            self.grasp_lost = True
+
+
+def _similarity(estimate, truth, target: float) -> float:
+    if estimate is None or estimate.joint_type is JointType.RIGID:
+        return float("nan") if estimate is None else 0.0
+    return tangent_similarity(estimate.twist_world, truth.grasp_position, truth.grasp_velocity, target)
+
+
+def run_trial(config: TrialConfig = TrialConfig(),
+              on_frame: Callable[[SimWorld, float], None] | None = None) -> TrialResult:
+    """Run one trial; ``on_frame(world, t)`` is called at ``frame_rate_hz`` (e.g. to record a video)."""
+    wall_start, cpu_start = time.perf_counter(), time.process_time()
+    rng = np.random.default_rng(config.seed)
+    front = config.front_name
+    noise_rng = np.random.default_rng(rng.integers(2**32)) if config.encoder_noise_rad > 0 else None
+    world = SimWorld(config.scene, encoder_noise_rad=config.encoder_noise_rad, rng=noise_rng)
+    try:
+        truth = world.front_truth(front)
+        T_world_handle = world.handle_pose_world(front)
+        guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
+                           edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
+        estimator = OnlineArticulationEstimator(
+            OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
+                         max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
+        controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
+                                       estimator, guess, config.controller)
+        target, unit = trial_target(world, front, config)
+        scorer = _Scorer(world, front, config)
+        frame_every = max(1, round(config.controller.control_rate_hz / config.frame_rate_hz))
+        t_start, cycles = world.robot.time_s(), 0
+        if on_frame is not None:
+            on_frame(world, 0.0)
+        while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:
+            q_prev, n_logged = controller.q_cmd, len(controller.history)
+            controller.cycle()
+            scorer.update(controller, q_prev)
+            if len(controller.history) > n_logged:
+                controller.history[-1]["opened"] = world.front_opening(front)
+            cycles += 1
+            if on_frame is not None and cycles % frame_every == 0:
+                on_frame(world, world.robot.time_s() - t_start)
+            if scorer.slipped or scorer.grasp_lost:
+                break
+        sim_time = world.robot.time_s() - t_start
+        estimate = estimator.estimate(covariance=False)
+        opened_final = world.front_opening(front)
+    finally:
+        world.close()
+    reached = scorer.opened >= target
+    success = reached and not (scorer.slipped or scorer.grasp_lost)
+    failure = None
+    if not success:
+        if controller.failure is not None:
+            failure = controller.failure
+        elif scorer.slipped or scorer.grasp_lost:
+            failure = "slipped"
+        elif not controller.finished:
+            failure = "timeout"
+        else:
+            failure = "stopped_short"
+    return TrialResult(
+        front=front, front_kind=world.front_spec(front).kind, success=bool(success), opened=float(scorer.opened),
+        opened_final=float(opened_final), target=float(target), unit=unit,
+        joint_type_true=truth.joint_type.value, truth_twist_world=[float(v) for v in truth.twist_world],
+        joint_type_est=None if estimate is None else estimate.joint_type.value,
+        tangent_similarity=_similarity(estimate, truth, target), slipped=scorer.slipped,
+        grasp_lost=scorer.grasp_lost, limit_violations=scorer.limit_violations,
+        velocity_violations=scorer.velocity_violations, max_speed_fraction=scorer.max_speed_fraction,
+        sim_time_s=float(sim_time), wall_time_s=time.perf_counter() - wall_start, failure=failure,
+        prior=config.prior, prior_type=None if guess.joint_type is None else guess.joint_type.value,
+        prior_wrong=guess.wrong_type, prior_description=guess.description, seed=int(config.seed),
+        n_measurements=int(estimator.n_measurements), cpu_time_s=time.process_time() - cpu_start,
+        estimator_cpu_s=float(controller.estimator_cpu_s),
+        forced_resolves=int(controller.forced_resolves), events=list(controller.events), history=controller.history)

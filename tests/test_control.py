@@ -1,0 +1,360 @@
+"""Tests of the control layer: kinematics, differential IK, opening schedule, priors, controller helpers."""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+
+import gtsam
+import mujoco
+import numpy as np
+import pytest
+
+from screwgraph.control.differential_ik import DifferentialIK, IKConfig, pose_error
+from screwgraph.control.opening_controller import (
+    OpeningConfig,
+    OpeningController,
+    follow_about_bar,
+    grasp_candidates,
+    offset_along_approach,
+)
+from screwgraph.control.opening_schedule import (
+    OpeningSchedule,
+    exp_twist_matrix,
+    measured_progress,
+    path_residuals_m,
+    target_pose,
+)
+from screwgraph.control.prior_source import PRIOR_KINDS, make_prior, pull_back_twist_world
+from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+from screwgraph.errors import InputError
+from screwgraph.iiwa_model import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.metrics import axis_angle_error
+from screwgraph.screw import JointType, point_velocity, screw_parameters_from_twist, twist_from_joint
+from screwgraph.synthetic import JointTruth
+from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
+from screwgraph.world.sim_world import SimWorld
+
+CONTROL_DIR = Path(__file__).resolve().parents[1] / "src" / "screwgraph" / "control"
+
+
+def _random_q(rng: np.random.Generator, shrink: float = 0.9) -> np.ndarray:
+    return rng.uniform(shrink * JOINT_LIMITS.lower_rad, shrink * JOINT_LIMITS.upper_rad)
+
+
+def _random_pose(rng: np.random.Generator, centre, spread_m: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = gtsam.Rot3.Expmap(rng.normal(size=3)).matrix()
+    T[:3, 3] = np.asarray(centre) + rng.uniform(-spread_m, spread_m, 3)
+    return T
+
+
+# --- the control package is simulator-free ---------------------------------------------------------
+
+
+def test_control_package_never_imports_the_simulator():
+    for path in CONTROL_DIR.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            assert not any(n.startswith("screwgraph.world") for n in names), f"{path.name} imports {names}"
+
+
+# --- forward kinematics ----------------------------------------------------------------------------
+
+
+def test_forward_kinematics_matches_the_simulators_tcp_site_for_a_moved_and_turned_base():
+    desc = SceneDescription(cabinets=DEFAULT_SCENE.cabinets, robot_base_position_world_m=(0.1, -0.2, 0.05),
+                            robot_base_yaw_deg=30.0)
+    world = SimWorld(desc)
+    kinematics = RobotKinematics(base_pose_world((0.1, -0.2, 0.05), math.radians(30.0)))
+    np.testing.assert_allclose(kinematics.T_world_base, world.T_world_base, atol=1e-12)
+    rng = np.random.default_rng(1)
+    qadr = [world.model.jnt_qposadr[world.model.joint(f"robot/joint{i}").id] for i in range(1, 8)]
+    for _ in range(20):
+        q = _random_q(rng)
+        world.data.qpos[qadr] = q
+        mujoco.mj_kinematics(world.model, world.data)
+        # Same model description, same arithmetic: agreement to round-off.
+        np.testing.assert_allclose(kinematics.T_world_grasp(q), world.tcp_pose_world(), atol=1e-9)
+
+
+def test_tcp_jacobian_matches_finite_differences():
+    kinematics = RobotKinematics(base_pose_world((0.3, 0.1, 0.0), 0.7))
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        q = _random_q(rng, 0.8)
+        J = kinematics.jacobian_world(q)
+        T = kinematics.T_world_grasp(q)
+        h = 1e-6
+        for j in range(7):
+            dq = np.zeros(7)
+            dq[j] = h
+            T2 = kinematics.T_world_grasp(q + dq)
+            omega = np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(T2[:3, :3] @ T[:3, :3].T))) / h
+            v = (T2[:3, 3] - T[:3, 3]) / h
+            # First-order finite differences with h = 1e-6: errors of order h x curvature (< 1e-5).
+            np.testing.assert_allclose(J[:, j], np.concatenate([omega, v]), atol=1e-5)
+
+
+def test_kinematics_rejects_bad_joint_vectors_and_base_poses():
+    kinematics = RobotKinematics()
+    with pytest.raises(InputError, match="7 finite joint angles"):
+        kinematics.T_world_grasp(np.zeros(6))
+    with pytest.raises(InputError, match="rigid transform"):
+        RobotKinematics(np.diag([2.0, 1.0, 1.0, 1.0]))
+
+
+# --- differential IK -------------------------------------------------------------------------------
+
+
+def test_ik_reaches_reachable_targets_within_1mm_and_1deg():
+    kinematics = RobotKinematics()
+    ik = DifferentialIK(kinematics)
+    rng = np.random.default_rng(3)
+    for _ in range(15):
+        # Targets that some configuration inside the IK's range (datasheet minus margin) reaches.
+        q_goal = np.clip(HOME_Q_RAD + rng.uniform(-0.4, 0.4, 7), ik.config.lower_rad + 0.1, ik.config.upper_rad - 0.1)
+        T_target = kinematics.T_world_grasp(q_goal)
+        q, converged = ik.solve(HOME_Q_RAD, T_target, max_steps=1500, tolerance_m=1e-3, tolerance_rad=np.deg2rad(1.0))
+        distance, angle = pose_error(kinematics.T_world_grasp(q), T_target)
+        assert converged, (distance, angle)
+        assert distance <= 1e-3 and angle <= np.deg2rad(1.0)
+
+
+def test_ik_steps_never_exceed_position_or_velocity_bounds_even_for_unreachable_targets():
+    kinematics = RobotKinematics()
+    config = IKConfig()
+    ik = DifferentialIK(kinematics, config)
+    rng = np.random.default_rng(4)
+    dt = 0.01
+    # The QP's solution meets its bounds to ~1e-9 and the step is clipped to them, so 1e-12 is plenty.
+    max_step = config.max_velocity_rad_s * dt + 1e-12
+    for trial in range(12):
+        q = _random_q(rng, 0.98)
+        # Half of the targets lie 2-3 m away (far outside the 0.82 m reach), the rest near the arm.
+        far = trial % 2 == 0
+        T_target = _random_pose(rng, (2.5, 0.0, 0.5) if far else (0.5, 0.0, 0.6), 0.5 if far else 0.3)
+        for _ in range(150):
+            q_next = ik.step(q, T_target, dt)
+            assert np.all(q_next >= JOINT_LIMITS.lower_rad) and np.all(q_next <= JOINT_LIMITS.upper_rad)
+            assert np.all(np.abs(q_next - q) <= max_step)
+            q = q_next
+
+
+def test_ik_keeps_the_margin_to_the_joint_limits_when_starting_inside_it():
+    ik = DifferentialIK(RobotKinematics())
+    q = HOME_Q_RAD.copy()
+    T_far = _random_pose(np.random.default_rng(5), (3.0, 3.0, 3.0), 0.1)
+    for _ in range(800):
+        q = ik.step(q, T_far, 0.01)
+    assert np.all(q >= ik.config.lower_rad - 1e-9) and np.all(q <= ik.config.upper_rad + 1e-9)
+
+
+def test_ik_rejects_a_linearisation_point_outside_the_joint_ranges():
+    ik = DifferentialIK(RobotKinematics())
+    q = HOME_Q_RAD.copy()
+    q[1] = 3.0
+    with pytest.raises(InputError, match="outside the joint ranges"):
+        ik.step(q, np.eye(4), 0.01)
+
+
+# --- opening schedule ------------------------------------------------------------------------------
+
+REVOLUTE_XI = twist_from_joint(JointType.REVOLUTE, [0.0, 0.0, -1.0], [0.8, 0.4, 0.4])
+PRISMATIC_XI = twist_from_joint(JointType.PRISMATIC, [-1.0, 0.0, 0.0])
+T_GRASP0 = np.array([[0.0, 0.0, 1.0, 0.735], [0.0, 1.0, 0.0, 0.06], [-1.0, 0.0, 0.0, 0.425], [0, 0, 0, 1.0]])
+
+
+def test_schedule_advances_at_g_v_reverses_at_the_limit_and_finishes_closed():
+    schedule = OpeningSchedule(rate=0.2, limit=1.0, max_lead=0.1, reverse=True)
+    theta_measured, thetas = 0.0, []
+    for _ in range(2000):
+        theta = schedule.step(theta_measured, 0.01)
+        thetas.append(theta)
+        theta_measured = theta  # a perfectly tracking arm
+        if schedule.finished:
+            break
+    thetas = np.array(thetas)
+    assert schedule.finished
+    # It turns back once the measured progress is within the tolerance of the limit (and of 0).
+    assert 1.0 - schedule.tolerance <= thetas.max() <= 1.0
+    assert thetas[-1] <= schedule.tolerance + 0.002
+    np.testing.assert_allclose(thetas[1:50] - thetas[:49], 0.002, atol=1e-12)  # g_v dt
+    peak = int(np.argmax(thetas))
+    assert np.all(np.diff(thetas[:peak + 1]) >= 0) and np.all(np.diff(thetas[peak:]) <= 1e-12)
+
+
+def test_schedule_stops_at_the_limit_without_reversal():
+    schedule = OpeningSchedule(rate=0.5, limit=0.3, max_lead=0.05, reverse=False)
+    theta = 0.0
+    for _ in range(200):
+        theta = schedule.step(theta, 0.01)
+    assert schedule.finished and 0.3 - schedule.tolerance <= theta <= 0.3
+
+
+def test_schedule_is_anchored_to_the_measured_progress_and_cannot_wind_up():
+    schedule = OpeningSchedule(rate=0.2, limit=1.5, max_lead=0.05)
+    for _ in range(1000):  # the object does not move at all
+        theta = schedule.step(0.0, 0.01)
+        assert theta <= 0.05 + 1e-12
+    # Once the object gives way, the set point leads the measured progress by at most max_lead.
+    for measured in np.linspace(0.0, 0.6, 300):
+        theta = schedule.step(float(measured), 0.01)
+        assert measured - 1e-12 <= theta <= measured + 0.05 + 1e-12
+
+
+def test_schedule_rebase_restarts_from_the_measured_progress():
+    schedule = OpeningSchedule(rate=0.2, limit=1.0, max_lead=0.1, theta=0.5)
+    schedule.reconfigure(0.05, 0.3, 0.03)
+    schedule.rebase(0.12)
+    assert schedule.step(0.12, 0.01) == pytest.approx(0.12 + 0.0005)
+
+
+def test_schedule_rejects_non_positive_settings():
+    with pytest.raises(InputError, match="rate"):
+        OpeningSchedule(rate=0.0, limit=1.0, max_lead=0.1)
+
+
+@pytest.mark.parametrize("xi", [REVOLUTE_XI, PRISMATIC_XI, twist_from_joint(JointType.REVOLUTE, [0, 1, 0], [0.8, 0, 0.95])])
+@pytest.mark.parametrize("theta", [0.0, 1e-6, 0.3, 1.2])
+def test_target_pose_follows_the_twist_and_its_progress_is_recovered(xi, theta):
+    T = target_pose(xi, theta, T_GRASP0)
+    expected = gtsam.Pose3.Expmap(np.asarray(xi) * theta).compose(gtsam.Pose3(T_GRASP0)).matrix()
+    np.testing.assert_allclose(T, expected, atol=1e-12)
+    assert measured_progress(xi, T_GRASP0, T) == pytest.approx(theta, abs=1e-9)
+
+
+def test_progress_near_the_axis_is_read_from_the_orientation():
+    xi = twist_from_joint(JointType.REVOLUTE, [0.0, 0.0, 1.0], T_GRASP0[:3, 3] + [0.0, 0.01, 0.0])
+    T = target_pose(xi, 0.4, T_GRASP0)
+    assert measured_progress(xi, T_GRASP0, T) == pytest.approx(0.4, abs=1e-9)
+
+
+def test_exp_twist_matrix_matches_gtsam_for_a_screw_with_pitch():
+    xi = np.array([0.0, 0.6, 0.8, 0.3, -0.2, 0.5])
+    np.testing.assert_allclose(exp_twist_matrix(xi, 0.7), gtsam.Pose3.Expmap(xi * 0.7).matrix(), atol=1e-12)
+
+
+def test_path_residuals_vanish_on_the_path_and_measure_the_distance_off_it():
+    for xi in (REVOLUTE_XI, PRISMATIC_XI):
+        points = np.array([target_pose(xi, th, T_GRASP0)[:3, 3] for th in np.linspace(0, 0.5, 20)])
+        np.testing.assert_allclose(path_residuals_m(xi, points[0], points), 0.0, atol=1e-12)
+        off = points + [0.0, 0.0, 0.01]  # both paths lie in a horizontal plane
+        np.testing.assert_allclose(path_residuals_m(xi, points[0], off)[1:], 0.01, atol=1e-12)
+
+
+# --- priors ----------------------------------------------------------------------------------------
+
+
+def _door_truth() -> JointTruth:
+    return JointTruth(JointType.REVOLUTE, REVOLUTE_XI, gtsam.Pose3(T_GRASP0), 0.34)
+
+
+def _drawer_truth() -> JointTruth:
+    return JointTruth(JointType.PRISMATIC, PRISMATIC_XI, gtsam.Pose3(T_GRASP0))
+
+
+T_HANDLE = np.array([[0.0, 0.0, -1.0, 0.735], [0.0, 1.0, 0.0, 0.06], [1.0, 0.0, 0.0, 0.425], [0, 0, 0, 1.0]])
+
+
+def test_no_prior_and_the_pull_back_guess_along_the_handle_normal():
+    guess = make_prior("none", T_HANDLE)
+    assert guess.prior is None and guess.joint_type is None
+    np.testing.assert_allclose(pull_back_twist_world(T_HANDLE), [0, 0, 0, -1, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("truth", [_door_truth(), _drawer_truth()])
+def test_truth_prior_equals_the_truth(truth):
+    guess = make_prior("truth", T_HANDLE, truth)
+    np.testing.assert_array_equal(guess.twist_world, truth.twist_world)
+    assert guess.joint_type is truth.joint_type and not guess.wrong_type
+
+
+def test_wrong_prior_of_a_door_is_a_prismatic_pull_along_the_handle_normal():
+    guess = make_prior("wrong", T_HANDLE, _door_truth(), rng=np.random.default_rng(0))
+    assert guess.joint_type is JointType.PRISMATIC and guess.wrong_type
+    np.testing.assert_allclose(guess.twist_world, [0, 0, 0, -1, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_wrong_prior_of_a_drawer_is_a_vertical_hinge_at_a_panel_edge_that_pulls_the_handle_out(seed):
+    guess = make_prior("wrong", T_HANDLE, _drawer_truth(), rng=np.random.default_rng(seed), edge_offsets_m=(0.2, 0.25))
+    assert guess.joint_type is JointType.REVOLUTE and guess.wrong_type
+    params = screw_parameters_from_twist(guess.twist_world)
+    assert abs(params.axis_direction[2]) == pytest.approx(1.0)
+    # The hinge lies 0.2 m (left edge, +y seen from the robot) or 0.25 m (right edge) beside the handle.
+    assert abs(params.axis_point[1] - T_HANDLE[1, 3]) in (pytest.approx(0.2), pytest.approx(0.25))
+    assert point_velocity(guess.twist_world, T_HANDLE[:3, 3]) @ T_HANDLE[:3, 2] > 0
+
+
+@pytest.mark.parametrize("angle_deg", [10.0, 20.0])
+@pytest.mark.parametrize("truth", [_door_truth(), _drawer_truth()])
+def test_noisy_prior_is_off_by_the_requested_angle(truth, angle_deg):
+    guess = make_prior("noisy", T_HANDLE, truth, rng=np.random.default_rng(7), noise_angle_deg=angle_deg)
+    assert guess.joint_type is truth.joint_type
+    true_axis = screw_parameters_from_twist(truth.twist_world).axis_direction
+    guessed = screw_parameters_from_twist(guess.twist_world)
+    assert axis_angle_error(guessed.axis_direction, true_axis) == pytest.approx(np.deg2rad(angle_deg), abs=1e-9)
+    p = T_HANDLE[:3, 3]
+    assert point_velocity(guess.twist_world, p) @ point_velocity(truth.twist_world, p) > 0
+    if truth.joint_type is JointType.REVOLUTE:  # the tilted hinge still passes where the true one does
+        true_params = screw_parameters_from_twist(truth.twist_world)
+        q_true = true_params.axis_point + true_axis * (true_axis @ (p - true_params.axis_point))
+        d = q_true - guessed.axis_point
+        assert np.linalg.norm(d - (d @ guessed.axis_direction) * guessed.axis_direction) < 1e-9
+
+
+def test_prior_sources_validate_their_input():
+    with pytest.raises(InputError, match="none, truth, wrong, noisy"):
+        make_prior("flowbot", T_HANDLE)
+    with pytest.raises(InputError, match="needs the true joint"):
+        make_prior("truth", T_HANDLE)
+    with pytest.raises(InputError, match="needs rng"):
+        make_prior("noisy", T_HANDLE, _door_truth())
+    assert PRIOR_KINDS == ("none", "truth", "wrong", "noisy")
+
+
+# --- controller helpers ----------------------------------------------------------------------------
+
+
+def test_grasp_candidates_approach_into_the_panel_and_close_across_the_bar():
+    for T in grasp_candidates(T_HANDLE):
+        R = T[:3, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R[:, 2], -T_HANDLE[:3, 2], atol=1e-12)  # approach = -handle z
+        assert abs(R[:, 1] @ T_HANDLE[:3, 0]) < 1e-12  # closing direction perpendicular to the bar
+        np.testing.assert_allclose(T[:3, 3], T_HANDLE[:3, 3])
+    pre = offset_along_approach(grasp_candidates(T_HANDLE)[0], 0.1)
+    np.testing.assert_allclose(pre[:3, 3], T_HANDLE[:3, 3] + 0.1 * T_HANDLE[:3, 2], atol=1e-12)
+
+
+def test_follow_about_bar_takes_only_the_rotation_about_the_tcp_x_axis_from_the_measurement():
+    T_target = grasp_candidates(T_HANDLE)[0]
+    T_meas = T_target.copy()
+    T_meas[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rx(0.3).matrix() @ gtsam.Rot3.Ry(0.1).matrix()
+    T_meas[:3, 3] += 0.02
+    T = follow_about_bar(T_target, T_meas)
+    np.testing.assert_allclose(T[:3, 3], T_target[:3, 3])
+    R_target_new = T_target[:3, :3].T @ T[:3, :3]
+    np.testing.assert_allclose(gtsam.Rot3.Logmap(gtsam.Rot3(R_target_new)), [0.3, 0.0, 0.0], atol=0.02)
+
+
+def test_controller_fails_unreachable_for_a_handle_out_of_reach():
+    world = SimWorld()
+    T_far = T_HANDLE.copy()
+    T_far[:3, 3] = [2.5, 0.0, 0.5]
+    controller = OpeningController(world.robot, T_far, RobotKinematics(world.T_world_base))
+    assert controller.finished and controller.failure == "unreachable"
+
+
+def test_opening_config_validates_its_fields():
+    with pytest.raises(InputError, match="tcp_speed_m_s"):
+        OpeningConfig(tcp_speed_m_s=-1.0)
+    with pytest.raises(InputError, match="opening_stiffness_nm_rad"):
+        OpeningConfig(opening_stiffness_nm_rad=(1.0, 2.0))
