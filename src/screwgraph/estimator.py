@@ -181,8 +181,13 @@ def fit_joint_model(
     config: EstimatorConfig = EstimatorConfig(),
     prior: TwistPrior | None = None,
     starts_world: list[np.ndarray] | None = None,
+    max_starts: int | None = None,
 ) -> ModelFit:
-    """Fit one joint model to all measurements of ``trajectory``; raises EstimationError if no start converges."""
+    """Fit one joint model to all measurements of ``trajectory``; raises EstimationError if no start converges.
+
+    ``max_starts`` keeps only the starts with the lowest initial cost (the online estimator's re-solves use
+    this: with a converged estimate among the starts, optimising every closed-form guess is wasted time).
+    """
     settings = config.graph_settings(not trajectory.has_orientation)
     indices = np.arange(len(trajectory))
     T_world_ref = reference_pose_guess(trajectory)
@@ -191,14 +196,20 @@ def fit_joint_model(
     if prior is not None:
         starts.append(np.asarray(prior.twist_world, dtype=float))
     data = ag.data_factors(model, settings, trajectory, indices)
-    best = (None, np.inf, None)
+    problems = []
     for xi_world in starts:
         xi_ref = cast_to_model(xi_world, model, T_world_ref)
         if xi_ref is None:
             continue
         graph = gtsam.NonlinearFactorGraph(data)
         graph.push_back(ag.model_factors(model, settings, xi_ref if xi_tilde is None else xi_tilde, T_world_ref, affordance))
-        result, error = _solve(graph, _initial_values(model, settings, trajectory, indices, T_world_ref, xi_ref), config.max_iterations)
+        problems.append((graph, _initial_values(model, settings, trajectory, indices, T_world_ref, xi_ref)))
+    if max_starts is not None and len(problems) > max_starts:
+        initial_cost = [graph.error(values) for graph, values in problems]
+        problems = [problems[i] for i in np.argsort(initial_cost)[:max_starts]]
+    best = (None, np.inf, None)
+    for graph, values in problems:
+        result, error = _solve(graph, values, config.max_iterations)
         if error < best[1]:
             best = (result, error, graph)
     result, _, graph = best

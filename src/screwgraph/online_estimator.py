@@ -59,6 +59,8 @@ class OnlineConfig:
         selection_every: re-select the joint type every this many measurements between re-solves (or every
             n / 10 once the graph holds n > 10 * selection_every measurements).
         relinearize_threshold: iSAM2 relinearisation threshold.
+        resolve_starts: a batch re-solve optimises only this many starts, those of lowest initial cost
+            (the closed-form guesses, the previous estimates and the prior).
     """
 
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
@@ -67,6 +69,7 @@ class OnlineConfig:
     resolve_growth: float = 1.5
     max_resolve_measurements: int = 120
     selection_every: int = 10
+    resolve_starts: int = 4
     relinearize_threshold: float = 0.01
 
 
@@ -290,10 +293,17 @@ class OnlineArticulationEstimator:
             if state.latest is not None:
                 starts.append(state.fit.twist_world)
                 starts.append(_current_twist_world(state))
-        for model, state in self._states.items():
-            state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, starts))
+        k = self.config.resolve_starts
         for model, state in self._ml_states.items():
-            state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts))
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts, k))
+        for model, state in self._states.items():
+            # A prior-free twin has just been fitted from every start: the prior's fit starts from it.
+            own = starts
+            if model in self._ml_states:
+                own = [self._ml_states[model].fit.twist_world]
+                if state.latest is not None:
+                    own += [state.fit.twist_world, _current_twist_world(state)]
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, own, k))
         self._last_resolve_n = len(trajectory)
         self.batch_resolves += 1
         self._select()

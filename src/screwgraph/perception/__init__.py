@@ -1,0 +1,32 @@
+"""Geometric perception for the vision prior: from a clicked pixel of an RGB-D frame to a twist prior.
+
+The pipeline of the paper's "Initialization" section, without the network:
+
+1. :mod:`~screwgraph.perception.click_segmentation`: the user clicks the grasp point; the moving part under
+   the click is masked (``geometric`` region growing on depth, ``oracle`` from the simulator's
+   segmentation, or ``sam`` with a local Segment Anything checkpoint).
+2. :mod:`~screwgraph.perception.point_cloud`: the masked depth pixels become points in the camera frame.
+3. A flow network (not here) predicts each point's articulation flow in the camera frame;
+   :mod:`~screwgraph.perception.ground_truth_flow` computes the true flow in the simulator instead.
+4. :mod:`~screwgraph.perception.affordance_prior`: a twist prior ``xi_tilde`` with a covariance is fitted
+   to the points and their flow (the paper's two-plane method, or a robust linear screw fit) and handed
+   to the estimator as a :class:`~screwgraph.affordance_factor.TwistPrior`.
+
+Every perception failure (a click off the image or on the floor, no depth, an empty mask, too few points)
+raises :class:`PerceptionError`, so that a caller can report it in one line and run without a prior.
+This package does not import the simulator, except :mod:`~screwgraph.perception.ground_truth_flow`.
+"""
+
+from __future__ import annotations
+
+from screwgraph.errors import ScrewgraphError
+
+
+class PerceptionError(ScrewgraphError):
+    """The camera data cannot give a mask or a prior (bad click, no depth, empty mask, degenerate flow).
+
+    The message is one line that says what was wrong; the caller can go on without a vision prior.
+    """
+
+
+__all__ = ["PerceptionError"]
