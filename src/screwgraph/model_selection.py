@@ -90,7 +90,8 @@ def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, con
              "prismatic": (1.0 - p_rigid) * (1.0 - p_rev_moving)}
     if p_rigid >= config.rigid_probability:
         return JointType.RIGID, probs
-    return (JointType.REVOLUTE if prefer_revolute(p_rev_moving, config) else JointType.PRISMATIC), probs
+    kappa_fit = 0.0 if not np.isfinite(sigma_c) else float(np.linalg.norm(c_hat))
+    return (JointType.REVOLUTE if prefer_revolute(p_rev_moving, config, kappa_fit) else JointType.PRISMATIC), probs
 
 
 def _prior_curvature(twist_prior, p0: np.ndarray, travel: np.ndarray) -> tuple[np.ndarray, float]:

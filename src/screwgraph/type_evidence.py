@@ -112,9 +112,24 @@ def revolute_probability(log_bayes_factor: float, config: TypeEvidenceConfig, pr
     return float(1.0 / (1.0 + np.exp(-np.clip(log_odds, -700.0, 700.0))))
 
 
-def prefer_revolute(p_revolute: float, config: TypeEvidenceConfig) -> bool:
-    """The decision with the smaller expected loss of tangent similarity."""
-    return p_revolute * config.loss_door_as_drawer >= (1.0 - p_revolute) * config.loss_drawer_as_door
+def drawer_as_door_loss(curvature_per_m: float, config: TypeEvidenceConfig) -> float:
+    """Tangent similarity a drawer loses when driven along the fitted hinge, over ``DRAWER_HORIZON_M``.
+
+    Along an arc of curvature ``k`` the tangent turns by ``k s`` after ``s`` metres, so the mean cosine over
+    the horizon L is ``sin(k L) / (k L)``. Floored by ``loss_drawer_as_door``: a fitted hinge far from the
+    part is no free pass, since the next measurements may bend it.
+    """
+    x = abs(curvature_per_m) * DRAWER_HORIZON_M
+    return max(config.loss_drawer_as_door, 1.0 - float(np.sinc(x / np.pi)))
+
+
+#: Travel over which a drawer's tangent similarity is scored (the paper's 0.40 m).
+DRAWER_HORIZON_M = 0.40
+
+
+def prefer_revolute(p_revolute: float, config: TypeEvidenceConfig, curvature_per_m: float = 0.0) -> bool:
+    """The decision with the smaller expected loss of tangent similarity, for the fitted hinge's curvature."""
+    return p_revolute * config.loss_door_as_drawer >= (1.0 - p_revolute) * drawer_as_door_loss(curvature_per_m, config)
 
 
 def curvature_vector(xi_world: np.ndarray, p_world: np.ndarray, travel_direction: np.ndarray) -> np.ndarray:

@@ -30,10 +30,12 @@ PRIORS = ("none", "wrong", "truth", "noisy")
 
 
 def trial_scene(rng: np.random.Generator, kind: str) -> tuple[SceneDescription, str]:
-    """A 2 x 2 cabinet of identical-looking fronts, one of which (the target) is of ``kind``."""
+    """A 2 x 2 cabinet of identical-looking fronts, one of which (the target, upper row) is of ``kind``."""
     others = [k for k in ("left", "right", "drawer", "top") if k != kind]
     kinds = [kind] + list(rng.choice(others, size=3, replace=False))
-    slot = int(rng.integers(0, 4))
+    # The target sits in the upper row, at the default scene's reachable heights (0.7-0.9 m): a low
+    # drawer pulled 25 cm towards the robot leaves the iiwa's workspace (measured: 'unreachable').
+    slot = int(rng.integers(2, 4))
     kinds[0], kinds[slot] = kinds[slot], kinds[0]
     width, height = float(rng.uniform(0.34, 0.46)), float(rng.uniform(0.3, 0.4))
     names = ("front_a", "front_b", "front_c", "front_d")
@@ -80,7 +82,7 @@ def summarise(records: list[dict]) -> dict:
             "success_despite_wrong_prior": sum(r["success"] and bool(r.get("prior_wrong")) for r in rs),
             "failures": dict(Counter(r.get("failure") or "unknown" for r in rs if not r["success"])),
             "type_correct": sum(r["joint_type_est"] == r["joint_type_true"] for r in rs),
-            "mean_tangent_similarity": float(np.nanmean([r["tangent_similarity"] for r in rs])) if rs else None,
+            "mean_tangent_similarity": _mean([r["tangent_similarity"] for r in rs]),
             "limit_violations": sum(r["limit_violations"] for r in rs),
             "velocity_violations": sum(r.get("velocity_violations", 0) for r in rs),
         }
@@ -92,6 +94,11 @@ def summarise(records: list[dict]) -> dict:
         "sim_time_s": float(sum(r["sim_time_s"] for r in records)),
         "wall_time_s": float(sum(r["wall_time_s"] for r in records)),
     }
+
+
+def _mean(values) -> float | None:
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(finite)) if finite else None
 
 
 def markdown_table(results: dict) -> str:

@@ -4,10 +4,14 @@ Usage:
     screwgraph open                                  # first front of the built-in scene, no prior
     screwgraph open --door 2 --prior wrong --json    # third front, from a wrong starting guess
     screwgraph open --scene examples/scene_default.toml --door front_d --video results/open.gif
-    screwgraph open --object my_cabinet.xml --handle-site handle --joint hinge --object-pose 0.8,0,0,180
+    screwgraph open --object examples/objects/door.xml --handle-site handle --joint hinge
+    screwgraph open --object examples/objects/drawer.xml --handle-site pull --object-pose 0.815,0,0.1,180
 
 Prints a summary (or one JSON object with ``--json``, keys in docs/cli.md). ``--video`` writes an
 animated GIF of the scene camera and, next to it, a PNG of the estimate over time.
+
+Bad input (a missing or malformed file, an unknown front, site or joint, a bad flag) and a handle the
+arm cannot reach raise InputError: the CLI prints one line and exits with code 2.
 """
 
 from __future__ import annotations
@@ -81,6 +85,23 @@ def trial_config_from_args(args):
                        object_pose=pose, prior=args.prior, seed=args.seed)
 
 
+def unreachable_message(result) -> str:
+    """What to say when the arm could not reach the handle: where it is, and what to change."""
+    from screwgraph.world.sim_world import PLACEMENT_HEIGHT_RANGE_M, PLACEMENT_REACH_M
+
+    x, y, z = result.handle_position_world_m
+    where = (f"the arm cannot reach the handle of {result.front!r} at ({x:.2f}, {y:.2f}, {z:.2f}) m "
+             f"(no IK solution for the grasp and pre-grasp, or the approach did not get there)")
+    if result.object_placement == "given":
+        return (f"{where}; move the object with --object-pose (the handle about {PLACEMENT_REACH_M:g} m in front of "
+                f"the robot base, {PLACEMENT_HEIGHT_RANGE_M[0]:g}-{PLACEMENT_HEIGHT_RANGE_M[1]:g} m high, its z axis "
+                "facing the robot), or leave --object-pose out to place it automatically")
+    if result.object_placement == "automatic":
+        return (f"{where} after placing the object at --object-pose {result.object_pose_text()}; check that the "
+                "handle site's z axis points out of the part and its x along the bar, or place it with --object-pose")
+    return f"{where}; move the cabinet closer in the scene file (docs/scenes.md)"
+
+
 def run_from_args(args) -> int:
     from screwgraph.experiments.open_trial import run_trial
     from screwgraph.experiments.trial_pictures import plot_estimate_history, write_gif
@@ -95,6 +116,8 @@ def run_from_args(args) -> int:
             frames.append(world.camera.capture().rgb)
 
     result = run_trial(config, on_frame=on_frame)
+    if result.unreachable_before_grasp:
+        raise InputError(unreachable_message(result))
     plot_path = args.plot or (None if args.video is None else str(Path(args.video).with_name(
         Path(args.video).stem + "_estimate.png")))
     written = []
@@ -102,9 +125,14 @@ def run_from_args(args) -> int:
         written.append(str(write_gif(frames, args.video, VIDEO_FPS)))
     if plot_path is not None:
         history = result.history
-        opening = [(h["t"], h["opened"]) for h in history if "opened" in h]
-        written.append(str(plot_estimate_history(history, result.truth_twist_world, result.joint_type_true,
-                                                 plot_path, opening, result.unit)))
+        key = "opened" if result.opening_source == "truth" else "theta"  # estimated: along the estimate
+        # An estimated opening is in the final estimate's unit: leave out what was logged under another type.
+        opening = [(h["t"], h[key]) for h in history
+                   if key in h and (key == "opened" or h.get("joint_type") == result.joint_type_est)]
+        # Without a true joint there is no axis error to plot (a zero twist makes it nan).
+        truth = result.truth_twist_world if result.truth_twist_world is not None else [0.0] * 6
+        written.append(str(plot_estimate_history(history, truth, result.joint_type_true, plot_path, opening,
+                                                 result.unit)))
     if args.json:
         out = result.to_json_dict()
         out.pop("history", None)

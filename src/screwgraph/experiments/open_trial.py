@@ -4,6 +4,9 @@ Usage:
     from screwgraph.experiments.open_trial import TrialConfig, run_trial
     result = run_trial(TrialConfig(front="front_a", prior="wrong", seed=0))
     print(result.success, result.opened, result.unit, result.failure)
+    result = run_trial(TrialConfig(object_file="examples/objects/door.xml", handle_site="handle",
+                                   object_joint="hinge"))
+    print(result.object_pose, result.success)
 
 One trial: build the scene with the iiwa (:class:`~screwgraph.world.sim_world.SimWorld`), draw the
 starting guess (:mod:`screwgraph.control.prior_source`), and let the
@@ -14,19 +17,29 @@ priors from the truth, and to score: how far the front opened, whether the grasp
 whether any joint left its range or exceeded its datasheet speed, and the tangent similarity of the
 final estimate against the true joint over ``[0, target]``.
 
-Target: hinged fronts must open at least ``target_rad`` (60 deg); drawers and sliders
-``min(target_m, target_travel_fraction x travel)`` (25 cm or 80 % of the travel).
+Target: hinged fronts must open at least ``min(target_rad, target_travel_fraction x range)`` (60 deg,
+or 80 % of a shorter range); drawers and sliders ``min(target_m, target_travel_fraction x travel)`` (25 cm
+or 80 % of the travel).
+
+Bring your own object (``object_file``): the file's worldbody replaces the scene's cabinets and objects,
+at ``object_pose`` or, without one, where :func:`~screwgraph.world.sim_world.place_object_in_reach` puts
+its handle in comfortable reach. ``object_joint`` is used only to score: without it the true joint is
+unknown, the prior must be ``none``, and the opening is the estimated one: how far the measured grasp
+moved along the final estimate (the largest value reached), the target then being set by the estimated
+type (``target_rad`` or ``target_m``).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from screwgraph.control.opening_controller import OpeningConfig, OpeningController
+from screwgraph.control.opening_schedule import measured_progress
 from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_KINDS, make_prior
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
@@ -36,8 +49,9 @@ from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.screw import JointType
-from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
-from screwgraph.world.sim_world import SimWorld
+from screwgraph.world.scene import DEFAULT_SCENE, ObjectPlacement, SceneDescription
+from screwgraph.world.sim_world import ObjectFront, SimWorld, T_world_base_of, place_object_in_reach
+from screwgraph.world.validation import check_finite
 
 FAILURES = ("unreachable", "grasp_failed", "slipped", "timeout", "no_motion", "stopped_short")
 
@@ -47,8 +61,15 @@ class TrialConfig:
     """One closed-loop opening trial.
 
     Attributes:
-        scene: the world.
-        front: the front to open (None: the scene's first front).
+        scene: the world (with ``object_file``: its camera, robot base and timestep; the object replaces
+            its cabinets and objects).
+        front: the front to open (None: the scene's first front; must be None with ``object_file``).
+        object_file: an MJCF file whose articulated object is opened instead (see the module docstring).
+        handle_site: with ``object_file``: the site to grasp, named as in the file; its z axis points out
+            of the part (see docs/cli.md).
+        object_joint: with ``object_file``: the joint that moves the handle, for scoring only (or None).
+        object_pose: with ``object_file``: ``((x, y, z), yaw_deg)`` of the file's origin in the world, or
+            None to place the handle in comfortable reach.
         prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy``.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
         time_limit_s: simulated time before the trial is called a ``timeout``.
@@ -76,6 +97,10 @@ class TrialConfig:
 
     scene: SceneDescription = DEFAULT_SCENE
     front: str | None = None
+    object_file: str | None = None
+    handle_site: str | None = None
+    object_joint: str | None = None
+    object_pose: tuple[tuple[float, float, float], float] | None = None
     prior: str = "none"
     seed: int = 0
     time_limit_s: float = 30.0
@@ -95,11 +120,17 @@ class TrialConfig:
     def __post_init__(self):
         if not isinstance(self.scene, SceneDescription):
             raise InputError(f"TrialConfig.scene must be a SceneDescription, got {type(self.scene).__name__}")
-        names = self.scene.front_names()
-        if not names:
-            raise InputError("TrialConfig.scene has no fronts to open")
-        if self.front is not None and self.front not in names:
-            raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
+        if self.object_file is not None:
+            self._check_object()
+        else:
+            for name in ("handle_site", "object_joint", "object_pose"):
+                if getattr(self, name) is not None:
+                    raise InputError(f"TrialConfig.{name} needs object_file")
+            names = self.scene.front_names()
+            if not names:
+                raise InputError("TrialConfig.scene has no fronts to open")
+            if self.front is not None and self.front not in names:
+                raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
         if self.prior not in PRIOR_KINDS:
             raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_KINDS)}")
         for name in ("time_limit_s", "target_rad", "target_m", "frame_rate_hz", "slip_distance_m",
@@ -116,14 +147,65 @@ class TrialConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise InputError(f"TrialConfig.seed must be an integer, got {self.seed!r}")
 
+    def _check_object(self) -> None:
+        if not isinstance(self.object_file, str) or not self.object_file:
+            raise InputError(f"TrialConfig.object_file must be a path string, got {self.object_file!r}")
+        if self.front is not None:
+            raise InputError("TrialConfig.front must be None with object_file (the object is the front)")
+        if not isinstance(self.handle_site, str) or not self.handle_site:
+            raise InputError("an object needs the name of its handle site (TrialConfig.handle_site, --handle-site)")
+        if self.object_joint is not None and (not isinstance(self.object_joint, str) or not self.object_joint):
+            raise InputError(f"TrialConfig.object_joint must be a joint name or None, got {self.object_joint!r}")
+        if self.object_joint is None and self.prior != "none":
+            raise InputError(f"prior {self.prior!r} is drawn from the true joint; give the object's joint "
+                             "(--joint NAME) or use prior 'none'")
+        if self.object_pose is not None:
+            try:
+                (x, y, z), yaw = self.object_pose
+            except (TypeError, ValueError):
+                raise InputError(f"TrialConfig.object_pose must be ((x, y, z), yaw_deg), got {self.object_pose!r}") \
+                    from None
+            for name, value in zip(("x", "y", "z", "yaw_deg"), (x, y, z, yaw)):
+                check_finite("object_pose", name, value)
+
+    @property
+    def object_name(self) -> str | None:
+        """The object's name in the scene (its file's stem), which is also its front's name."""
+        if self.object_file is None:
+            return None
+        return Path(self.object_file).stem.replace("/", "_") or "object"
+
     @property
     def front_name(self) -> str:
+        if self.object_file is not None:
+            return self.object_name
         return self.front if self.front is not None else self.scene.front_names()[0]
+
+
+def trial_scene(config: TrialConfig) -> tuple[SceneDescription, tuple[ObjectFront, ...], ObjectPlacement | None]:
+    """The trial's scene, the object fronts to hand to SimWorld, and the object's placement (or None).
+
+    Raises InputError for a missing or malformed object file or an unknown handle site.
+    """
+    if config.object_file is None:
+        return config.scene, (), None
+    name = config.object_name
+    if config.object_pose is None:
+        placement = place_object_in_reach(config.object_file, config.handle_site, name, T_world_base_of(config.scene))
+    else:
+        (x, y, z), yaw = config.object_pose
+        placement = ObjectPlacement(config.object_file, name, (float(x), float(y), float(z)), float(yaw))
+    scene = replace(config.scene, cabinets=(), objects=(placement,))
+    return scene, (ObjectFront(name, config.handle_site, config.object_joint),), placement
 
 
 @dataclass(frozen=True)
 class TrialResult:
-    """The outcome of one trial (units: rad for hinged fronts, m for sliding ones; seconds)."""
+    """The outcome of one trial (units: rad for hinged fronts, m for sliding ones; seconds).
+
+    With an object whose joint is unknown, ``joint_type_true`` is ``unknown``, ``truth_twist_world`` None,
+    ``tangent_similarity`` nan, and ``opened``/``opened_final`` are estimated (``opening_source``).
+    """
 
     front: str
     front_kind: str
@@ -132,8 +214,8 @@ class TrialResult:
     opened_final: float
     target: float
     unit: str
-    joint_type_true: str
-    truth_twist_world: list  # (6,) the true normalised twist [omega, v], +theta opens
+    joint_type_true: str  # revolute, prismatic or unknown
+    truth_twist_world: list | None  # (6,) the true normalised twist [omega, v], +theta opens; None: unknown
     joint_type_est: str | None
     tangent_similarity: float  # final estimate vs truth over [0, target]; nan without an estimate
     slipped: bool
@@ -153,6 +235,12 @@ class TrialResult:
     cpu_time_s: float = 0.0  # CPU seconds of the whole trial (this process), robust to other load
     estimator_cpu_s: float = 0.0  # CPU seconds inside the estimator's calls
     forced_resolves: int = 0  # batch re-solves the controller's supervisor asked for
+    opening_source: str = "truth"  # 'truth': the simulator's joint; 'estimate': along the final estimate
+    handle_position_world_m: list | None = None  # (3,) the handle site at the start
+    object_file: str | None = None  # a bring-your-own object's MJCF file
+    object_pose: list | None = None  # [x, y, z, yaw_deg] of the object's origin in the world (m, deg)
+    object_placement: str | None = None  # 'automatic' (placed in reach) or 'given' (object_pose)
+    notes: list = field(default_factory=list)  # remarks for people (e.g. a handle site turned round)
     events: list = field(default_factory=list)  # (t, phase or event)
     history: list = field(default_factory=list)  # dicts: t, joint_type, twist, theta, type_probabilities,
     #                                              n_measurements, twist_source, theta_target, opened (truth)
@@ -167,14 +255,32 @@ class TrialResult:
         """Simulated seconds per CPU second (independent of other load on the machine)."""
         return self.sim_time_s / self.cpu_time_s if self.cpu_time_s > 0 else float("inf")
 
+    @property
+    def unreachable_before_grasp(self) -> bool:
+        """The arm could not reach the handle (no IK solution, or the approach did not get there)."""
+        return self.failure == "unreachable" and not any(event == "open" for _, event in self.events)
+
+    def object_pose_text(self) -> str:
+        """``x,y,z,yaw_deg`` of the object, as ``--object-pose`` takes it ('' without an object)."""
+        return "" if self.object_pose is None else ",".join(f"{v:.4g}" for v in self.object_pose)
+
     def summary(self) -> str:
-        """One line for people: outcome, opening, estimate and speed."""
+        """For people: outcome, opening, estimate and speed (after a line on where an object was put)."""
         scale, unit = (180.0 / np.pi, "deg") if self.unit == "rad" else (100.0, "cm")
         outcome = "opened" if self.success else f"FAILED ({self.failure})"
         similarity = "n/a" if not np.isfinite(self.tangent_similarity) else f"{self.tangent_similarity:.3f}"
-        return (f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f} of "
-                f"{scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true {self.joint_type_true}), "
-                f"tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated in {self.wall_time_s:.1f} s")
+        estimated = " (estimated)" if self.opening_source == "estimate" else ""
+        lines = []
+        if self.object_pose is not None:
+            x, y, z, yaw = self.object_pose
+            lines.append(f"{self.object_file} placed at x {x:.3f}, y {y:.3f}, z {z:.3f} m, yaw {yaw:.1f} deg "
+                         f"({self.object_placement}; --object-pose {self.object_pose_text()})")
+        lines.extend(f"note: {note}" for note in self.notes)
+        lines.append(f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f}"
+                     f"{estimated} of {scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true "
+                     f"{self.joint_type_true}), tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated "
+                     f"in {self.wall_time_s:.1f} s")
+        return "\n".join(lines)
 
     def to_json_dict(self) -> dict:
         out = asdict(self)
@@ -185,12 +291,35 @@ class TrialResult:
         return out
 
 
-def trial_target(world: SimWorld, front: str, config: TrialConfig) -> tuple[float, str]:
-    """(target opening, unit) of ``front``: see the module docstring."""
-    if world.front_spec(front).hinged:
-        return config.target_rad, "rad"
+def trial_target(world: SimWorld, front: str, config: TrialConfig,
+                 estimated_type: JointType | None = None) -> tuple[float, str]:
+    """(target opening, unit) of ``front``: see the module docstring.
+
+    ``estimated_type`` sets the unit when the front's joint is unknown (rad unless prismatic).
+    """
+    joint_type = world.front_joint_type(front)
+    if joint_type is None:
+        return (config.target_m, "m") if estimated_type is JointType.PRISMATIC else (config.target_rad, "rad")
     travel = world.front_range(front)[1]
+    if joint_type is JointType.REVOLUTE:
+        return min(config.target_rad, config.target_travel_fraction * travel), "rad"
     return min(config.target_m, config.target_travel_fraction * travel), "m"
+
+
+def estimated_opening(estimate, T_world_grasp0: np.ndarray | None, poses_world: list) -> tuple[float, float]:
+    """(largest, last) progress of the measured grasp poses along the estimated joint, from ``T_world_grasp0``.
+
+    Oriented so that the pose farthest from the start has positive progress; (0, 0) without a moving
+    estimate or without poses.
+    """
+    if estimate is None or estimate.joint_type is JointType.RIGID or T_world_grasp0 is None or not poses_world:
+        return 0.0, 0.0
+    xi = np.asarray(estimate.twist_world, dtype=float)
+    progress = np.array([measured_progress(xi, T_world_grasp0, T) for T in poses_world])
+    farthest = int(np.argmax([np.linalg.norm(T[:3, 3] - T_world_grasp0[:3, 3]) for T in poses_world]))
+    if progress[farthest] < 0.0:
+        progress = -progress
+    return max(0.0, float(progress.max())), float(progress[-1])
 
 
 class _Scorer:
@@ -198,6 +327,8 @@ class _Scorer:
 
     def __init__(self, world: SimWorld, front: str, config: TrialConfig):
         self.world, self.front, self.config = world, front, config
+        self.truth_known = world.front_joint_type(front) is not None
+        self.poses_world: list[np.ndarray] = []  # measured grasp poses while opening (for an unknown joint)
         self.limit_violations = self.velocity_violations = 0
         self.max_speed_fraction = 0.0
         self.opened = 0.0
@@ -214,7 +345,10 @@ class _Scorer:
                        float(np.max(np.abs(controller.q_cmd - q_cmd_prev) / dt / JOINT_LIMITS.velocity_rad_s)))
         self.max_speed_fraction = max(self.max_speed_fraction, fraction)
         self.velocity_violations += int(fraction > 1.0)
-        self.opened = max(self.opened, self.world.front_opening(self.front))
+        if self.truth_known:
+            self.opened = max(self.opened, self.world.front_opening(self.front))
+        elif controller.phase == "open":
+            self.poses_world.append(controller.kinematics.T_world_grasp(q))
         if controller.phase in ("open", "done"):
             self._watch_grasp(robot.time_s())
 
@@ -233,6 +367,8 @@ class _Scorer:
 
 
 def _similarity(estimate, truth, target: float) -> float:
+    if truth is None:
+        return float("nan")
     if estimate is None or estimate.joint_type is JointType.RIGID:
         return float("nan") if estimate is None else 0.0
     return tangent_similarity(estimate.twist_world, truth.grasp_position, truth.grasp_velocity, target)
@@ -240,14 +376,19 @@ def _similarity(estimate, truth, target: float) -> float:
 
 def run_trial(config: TrialConfig = TrialConfig(),
               on_frame: Callable[[SimWorld, float], None] | None = None) -> TrialResult:
-    """Run one trial; ``on_frame(world, t)`` is called at ``frame_rate_hz`` (e.g. to record a video)."""
+    """Run one trial; ``on_frame(world, t)`` is called at ``frame_rate_hz`` (e.g. to record a video).
+
+    Raises InputError for a bad object file, handle site or joint; an unreachable handle is a trial
+    failure (``failure == 'unreachable'``, see ``TrialResult.unreachable_before_grasp``).
+    """
     wall_start, cpu_start = time.perf_counter(), time.process_time()
     rng = np.random.default_rng(config.seed)
     front = config.front_name
     noise_rng = np.random.default_rng(rng.integers(2**32)) if config.encoder_noise_rad > 0 else None
-    world = SimWorld(config.scene, encoder_noise_rad=config.encoder_noise_rad, rng=noise_rng)
+    scene, object_fronts, placement = trial_scene(config)
+    world = SimWorld(scene, encoder_noise_rad=config.encoder_noise_rad, rng=noise_rng, object_fronts=object_fronts)
     try:
-        truth = world.front_truth(front)
+        truth = world.front_truth(front) if world.front_joint_type(front) is not None else None
         T_world_handle = world.handle_pose_world(front)
         guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
                            edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
@@ -256,7 +397,6 @@ def run_trial(config: TrialConfig = TrialConfig(),
                          max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
                                        estimator, guess, config.controller)
-        target, unit = trial_target(world, front, config)
         scorer = _Scorer(world, front, config)
         frame_every = max(1, round(config.controller.control_rate_hz / config.frame_rate_hz))
         t_start, cycles = world.robot.time_s(), 0
@@ -266,7 +406,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
             q_prev, n_logged = controller.q_cmd, len(controller.history)
             controller.cycle()
             scorer.update(controller, q_prev)
-            if len(controller.history) > n_logged:
+            if scorer.truth_known and len(controller.history) > n_logged:
                 controller.history[-1]["opened"] = world.front_opening(front)
             cycles += 1
             if on_frame is not None and cycles % frame_every == 0:
@@ -275,10 +415,17 @@ def run_trial(config: TrialConfig = TrialConfig(),
                 break
         sim_time = world.robot.time_s() - t_start
         estimate = estimator.estimate(covariance=False)
-        opened_final = world.front_opening(front)
+        target, unit = trial_target(world, front, config, None if estimate is None else estimate.joint_type)
+        if scorer.truth_known:
+            opened, opened_final = scorer.opened, world.front_opening(front)
+        else:
+            opened, opened_final = estimated_opening(estimate, controller.T_world_grasp0, scorer.poses_world)
+        notes = [f"the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
+            if world.handle_flipped(front) else []
+        front_kind = world.front_kind(front)
     finally:
         world.close()
-    reached = scorer.opened >= target
+    reached = opened >= target
     success = reached and not (scorer.slipped or scorer.grasp_lost)
     failure = None
     if not success:
@@ -291,9 +438,10 @@ def run_trial(config: TrialConfig = TrialConfig(),
         else:
             failure = "stopped_short"
     return TrialResult(
-        front=front, front_kind=world.front_spec(front).kind, success=bool(success), opened=float(scorer.opened),
+        front=front, front_kind=front_kind, success=bool(success), opened=float(opened),
         opened_final=float(opened_final), target=float(target), unit=unit,
-        joint_type_true=truth.joint_type.value, truth_twist_world=[float(v) for v in truth.twist_world],
+        joint_type_true="unknown" if truth is None else truth.joint_type.value,
+        truth_twist_world=None if truth is None else [float(v) for v in truth.twist_world],
         joint_type_est=None if estimate is None else estimate.joint_type.value,
         tangent_similarity=_similarity(estimate, truth, target), slipped=scorer.slipped,
         grasp_lost=scorer.grasp_lost, limit_violations=scorer.limit_violations,
@@ -303,4 +451,10 @@ def run_trial(config: TrialConfig = TrialConfig(),
         prior_wrong=guess.wrong_type, prior_description=guess.description, seed=int(config.seed),
         n_measurements=int(estimator.n_measurements), cpu_time_s=time.process_time() - cpu_start,
         estimator_cpu_s=float(controller.estimator_cpu_s),
-        forced_resolves=int(controller.forced_resolves), events=list(controller.events), history=controller.history)
+        forced_resolves=int(controller.forced_resolves),
+        opening_source="truth" if scorer.truth_known else "estimate",
+        handle_position_world_m=[float(v) for v in T_world_handle[:3, 3]],
+        object_file=config.object_file,
+        object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
+        object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
+        notes=notes, events=list(controller.events), history=controller.history)
