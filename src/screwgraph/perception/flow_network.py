@@ -1,0 +1,278 @@
+"""The articulation-flow network of the paper's "Initialization" section: FlowBot3D's idea, camera frame.
+
+Usage:
+    from screwgraph.perception.flow_network import load_flow_network, predict_flow
+    flow_cam = predict_flow(points_cam)            # (N, 3) points of the masked part, OpenCV camera frame
+    network = load_flow_network()                  # the committed weights, src/screwgraph/data/flow_network.pt
+    flow_cam = network.predict_flow(points_cam)    # the same, with a network of your choice
+
+Given the points of one masked part in the camera frame, :class:`FlowNetwork` predicts each point's
+articulation flow in the same frame: the direction in which the point moves when the part starts to
+open, scaled so that the fastest point of the part has flow 1 (FlowBot3D's normalised flow; see
+:mod:`~screwgraph.perception.flow_dataset` for the ground truth). The paper predicts the flow in the
+camera frame rather than a world frame so that it works for objects in any pose.
+
+Architecture: a compact PointNet++ (Qi et al. 2017), the backbone FlowBot3D uses, shrunk to 133 k
+parameters so that it trains in minutes on a CPU:
+
+* SA1: 128 centres by farthest point sampling, 16 nearest neighbours each, a shared MLP on their offsets
+  (3 -> 32 -> 32 -> 64), max-pooled;
+* SA2: 32 centres, 16 neighbours among SA1's centres, MLP on offsets and SA1 features (67 -> 64 -> 64 -> 128);
+* global: MLP on every SA2 centre (131 -> 128 -> 192), max-pooled;
+* the global feature is appended to every SA2 centre (MLP 320 -> 128), then propagated back to SA1 and
+  to every point by inverse-distance interpolation of the 3 nearest coarser points, concatenated with
+  that level's own features (SA1's, the point's coordinates), each followed by an MLP (192 -> 96,
+  99 -> 64 -> 64);
+* a per-point linear head (64 -> 3).
+
+Input points are normalised first (centred, scaled into the unit ball; orientation kept): see
+:func:`~screwgraph.perception.flow_dataset.normalise_points`. The flow is scale- and translation-free,
+so the network's output needs no un-normalising. Loss (FlowBot3D): the mean squared error of the
+normalised flow, plus ``cosine_weight`` times the mean ``1 - cos`` between predicted and true flow on
+the moving points.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from screwgraph.errors import InputError
+from screwgraph.perception.flow_dataset import MOVING_FLOW_MIN, normalise_points
+
+#: The committed weights.
+DEFAULT_WEIGHTS_PATH = Path(__file__).resolve().parent.parent / "data" / "flow_network.pt"
+#: Points the network is run on; larger clouds are subsampled and the flow interpolated back.
+NETWORK_POINTS = 512
+
+
+def _mlp(widths: list[int], dims: int) -> nn.Sequential:
+    """Shared MLP of 1x1 convolutions with batch norm and ReLU (``dims`` = 1 for (B, C, N), 2 for (B, C, M, K))."""
+    conv, norm = (nn.Conv1d, nn.BatchNorm1d) if dims == 1 else (nn.Conv2d, nn.BatchNorm2d)
+    layers: list[nn.Module] = []
+    for c_in, c_out in zip(widths[:-1], widths[1:]):
+        layers += [conv(c_in, c_out, 1, bias=False), norm(c_out), nn.ReLU(inplace=True)]
+    return nn.Sequential(*layers)
+
+
+def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
+    """Indices (B, m) of ``m`` points of ``xyz`` (B, N, 3) spread by farthest point sampling.
+
+    Starts from the point farthest from the centroid, so the result is deterministic.
+    """
+    b, n, _ = xyz.shape
+    if m >= n:
+        return torch.arange(n, device=xyz.device).expand(b, n)
+    idx = torch.empty(b, m, dtype=torch.long, device=xyz.device)
+    batch = torch.arange(b, device=xyz.device)
+    dist = torch.full((b, n), float("inf"), device=xyz.device)
+    farthest = ((xyz - xyz.mean(dim=1, keepdim=True)) ** 2).sum(-1).argmax(-1)
+    for i in range(m):
+        idx[:, i] = farthest
+        dist = torch.minimum(dist, ((xyz - xyz[batch, farthest][:, None]) ** 2).sum(-1))
+        farthest = dist.argmax(-1)
+    return idx
+
+
+def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """``x`` (B, N, C) at ``idx`` (B, ...) -> (B, ..., C), as one flat index_select (faster than gather)."""
+    b, n, c = x.shape
+    offset = (torch.arange(b, device=x.device) * n).view(b, *([1] * (idx.dim() - 1)))
+    return x.reshape(b * n, c).index_select(0, (idx + offset).reshape(-1)).reshape(*idx.shape, c)
+
+
+def _nearest(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distances and indices (B, Q, k) of the ``k`` nearest of ``points`` (B, N, 3) to each query (B, Q, 3)."""
+    return torch.cdist(query, points).topk(min(k, points.shape[1]), dim=-1, largest=False)
+
+
+def _interpolate(features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Weighted sum over the last axis of ``idx``/``weight`` (B, Q, 3) of ``features`` (B, N, C) -> (B, Q, C)."""
+    out = weight[..., 0:1] * _gather(features, idx[..., 0])
+    for j in range(1, idx.shape[-1]):
+        out = out + weight[..., j:j + 1] * _gather(features, idx[..., j])
+    return out
+
+
+def _interpolation_weights(dist: torch.Tensor) -> torch.Tensor:
+    weights = 1.0 / (dist + 1e-8)
+    return weights / weights.sum(-1, keepdim=True)
+
+
+class PointGeometry(NamedTuple):
+    """Everything about a batch of clouds that does not depend on the weights: sampled centres, their
+    neighbourhoods and the interpolation back to finer levels. It is invariant under rotations and
+    reflections of the input, so training can compute it once per sample (see :func:`point_geometry`)."""
+
+    centres1: torch.Tensor  # (B, M1) indices of SA1's centres among the points
+    knn1: torch.Tensor  # (B, M1, K) their neighbours among the points
+    centres2: torch.Tensor  # (B, M2) indices of SA2's centres among SA1's centres
+    knn2: torch.Tensor  # (B, M2, K) their neighbours among SA1's centres
+    up1_idx: torch.Tensor  # (B, M1, 3) the 3 nearest SA2 centres of each SA1 centre
+    up1_weight: torch.Tensor  # (B, M1, 3) inverse-distance weights
+    up0_idx: torch.Tensor  # (B, N, 3) the 3 nearest SA1 centres of each point
+    up0_weight: torch.Tensor  # (B, N, 3)
+
+    def select(self, rows) -> "PointGeometry":
+        return PointGeometry(*(t[rows] for t in self))
+
+
+@torch.no_grad()
+def point_geometry(points_norm: torch.Tensor, m1: int = 128, m2: int = 32, k: int = 16) -> PointGeometry:
+    """Farthest-point centres, kNN groups and 3-NN interpolation of normalised clouds (B, N, 3)."""
+    centres1 = farthest_point_sampling(points_norm, m1)
+    xyz1 = _gather(points_norm, centres1)
+    knn1 = _nearest(xyz1, points_norm, k)[1]
+    centres2 = farthest_point_sampling(xyz1, m2)
+    xyz2 = _gather(xyz1, centres2)
+    knn2 = _nearest(xyz2, xyz1, k)[1]
+    d1, up1 = _nearest(xyz1, xyz2, 3)
+    d0, up0 = _nearest(points_norm, xyz1, 3)
+    return PointGeometry(centres1, knn1, centres2, knn2, up1, _interpolation_weights(d1), up0,
+                         _interpolation_weights(d0))
+
+
+class SetAbstraction(nn.Module):
+    """PointNet++ set abstraction with kNN grouping: a shared MLP on each neighbour's offset from its
+    centre (and its features), max-pooled over the neighbours."""
+
+    def __init__(self, widths: list[int]):
+        super().__init__()
+        self.mlp = _mlp(widths, dims=2)
+
+    def forward(self, xyz, features, centres_idx, knn_idx):
+        centres = _gather(xyz, centres_idx)  # (B, M, 3)
+        grouped = _gather(xyz, knn_idx) - centres[:, :, None]  # (B, M, K, 3)
+        if features is not None:
+            grouped = torch.cat([grouped, _gather(features, knn_idx)], dim=-1)
+        pooled = self.mlp(grouped.permute(0, 3, 1, 2)).max(dim=-1).values  # (B, C, M)
+        return centres, pooled.transpose(1, 2)
+
+
+class FeaturePropagation(nn.Module):
+    """PointNet++ feature propagation: coarse features interpolated to the fine points from their 3
+    nearest coarse points, concatenated with the fine points' own features, then a shared MLP."""
+
+    def __init__(self, widths: list[int]):
+        super().__init__()
+        self.mlp = _mlp(widths, dims=1)
+
+    def forward(self, features_coarse, features_fine, idx, weight):
+        interpolated = _interpolate(features_coarse, idx, weight)
+        return self.mlp(torch.cat([interpolated, features_fine], dim=-1).transpose(1, 2)).transpose(1, 2)
+
+
+class FlowNetwork(nn.Module):
+    """Per-point articulation flow (B, N, 3) of normalised points (B, N, 3); see the module docstring."""
+
+    def __init__(self):
+        super().__init__()
+        self.sa1 = SetAbstraction([3, 32, 32, 64])
+        self.sa2 = SetAbstraction([3 + 64, 64, 64, 128])
+        self.global_mlp = _mlp([3 + 128, 128, 192], dims=1)
+        self.fuse_global = _mlp([192 + 128, 128], dims=1)
+        self.fp1 = FeaturePropagation([128 + 64, 96])
+        self.fp0 = FeaturePropagation([96 + 3, 64, 64])
+        self.head = nn.Conv1d(64, 3, 1)
+
+    def forward(self, points_norm: torch.Tensor, geometry: PointGeometry | None = None) -> torch.Tensor:
+        g = point_geometry(points_norm) if geometry is None else geometry
+        xyz1, f1 = self.sa1(points_norm, None, g.centres1, g.knn1)
+        xyz2, f2 = self.sa2(xyz1, f1, g.centres2, g.knn2)
+        glob = self.global_mlp(torch.cat([xyz2, f2], dim=-1).transpose(1, 2)).max(dim=-1).values  # (B, C)
+        f2 = torch.cat([glob[:, None].expand(-1, f2.shape[1], -1), f2], dim=-1)
+        f2 = self.fuse_global(f2.transpose(1, 2)).transpose(1, 2)
+        f1 = self.fp1(f2, f1, g.up1_idx, g.up1_weight)
+        f0 = self.fp0(f1, points_norm, g.up0_idx, g.up0_weight)
+        return self.head(f0.transpose(1, 2)).transpose(1, 2)
+
+    def predict_flow(self, points_cam: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Normalised flow (N, 3) in the camera frame of the masked part's points ``points_cam`` (N, 3).
+
+        Clouds larger than :data:`NETWORK_POINTS` are subsampled (by ``rng``, default seed 0, so the result
+        is repeatable) and the flow is interpolated back to every point from its 3 nearest subsampled
+        neighbours. Raises ``InputError`` for fewer than 16 points or non-finite values.
+        """
+        points_cam = np.asarray(points_cam, dtype=float)
+        if points_cam.ndim != 2 or points_cam.shape[1] != 3 or len(points_cam) < 16:
+            raise InputError(f"points_cam must be an (N, 3) array with N >= 16, got shape {points_cam.shape}")
+        points_norm, _, _ = normalise_points(points_cam)
+        rng = np.random.default_rng(0) if rng is None else rng
+        subset = (np.arange(len(points_norm)) if len(points_norm) <= NETWORK_POINTS
+                  else np.sort(rng.choice(len(points_norm), NETWORK_POINTS, replace=False)))
+        was_training = self.training
+        self.eval()
+        with torch.no_grad():
+            sub = torch.as_tensor(points_norm[subset], dtype=torch.float32)[None]
+            flow_sub = self(sub)
+            if len(subset) < len(points_norm):
+                full = torch.as_tensor(points_norm, dtype=torch.float32)[None]
+                dist, idx = _nearest(full, sub, 3)
+                flow_sub = _interpolate(flow_sub, idx, _interpolation_weights(dist))
+        self.train(was_training)
+        return flow_sub[0].numpy().astype(float)
+
+
+def parameter_count(network: nn.Module) -> int:
+    return sum(p.numel() for p in network.parameters())
+
+
+def flow_loss(predicted: torch.Tensor, target: torch.Tensor, cosine_weight: float = 0.1) -> torch.Tensor:
+    """FlowBot3D's loss: mean squared error of the normalised flow (summed over x, y, z, averaged over
+    points), plus ``cosine_weight`` times the mean ``1 - cos`` on points whose true flow is at least
+    :data:`~screwgraph.perception.flow_dataset.MOVING_FLOW_MIN` long."""
+    mse = ((predicted - target) ** 2).sum(-1).mean()
+    if cosine_weight == 0.0:
+        return mse
+    moving = target.norm(dim=-1) >= MOVING_FLOW_MIN
+    if not moving.any():
+        return mse
+    cos = nn.functional.cosine_similarity(predicted[moving], target[moving], dim=-1, eps=1e-6)
+    return mse + cosine_weight * (1.0 - cos).mean()
+
+
+def save_flow_network(network: FlowNetwork, path: str | Path, metadata: dict | None = None) -> Path:
+    """Write the weights (half precision, to keep the committed file small) and ``metadata``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.half() if v.is_floating_point() else v) for k, v in network.state_dict().items()}
+    torch.save({"state_dict": state, "metadata": metadata or {}}, path)
+    return path
+
+
+def load_flow_network(path: str | Path | None = None) -> FlowNetwork:
+    """The network with weights from ``path`` (default: the committed :data:`DEFAULT_WEIGHTS_PATH`), in eval mode.
+
+    Raises ``InputError`` if the file is missing or holds no flow-network weights.
+    """
+    path = Path(DEFAULT_WEIGHTS_PATH if path is None else path)
+    if not path.is_file():
+        raise InputError(f"no flow-network weights at {path}; train them with "
+                         f"`python -m screwgraph.perception.train_flow --out {path}`")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+        network = FlowNetwork()
+        network.load_state_dict({k: v.float() if v.is_floating_point() else v
+                                 for k, v in checkpoint["state_dict"].items()})
+    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: not flow-network weights ({exc})") from exc
+    network.metadata = checkpoint.get("metadata", {})
+    return network.eval()
+
+
+_committed_network: FlowNetwork | None = None
+
+
+def predict_flow(points_cam: np.ndarray, network: FlowNetwork | None = None) -> np.ndarray:
+    """Normalised flow (N, 3) in the camera frame of ``points_cam`` (N, 3), by ``network`` or, by default,
+    the committed weights (loaded once); see :meth:`FlowNetwork.predict_flow`."""
+    global _committed_network
+    if network is None:
+        if _committed_network is None:
+            _committed_network = load_flow_network()
+        network = _committed_network
+    return network.predict_flow(points_cam)
