@@ -2,21 +2,25 @@
 
 The slow tests run seeded trials on the default scene from the ``wrong`` prior (the paper's hardest
 successful case: the network's wrong joint type), and require success with no joint beyond its range and
-no joint faster than its datasheet speed. The fast tests check the trial's inputs and the ground truth
-the trial scores against.
+no joint faster than its datasheet speed; and sliding doors that the starting guess pulls orthogonally
+to their motion (the paper's failure case), which open only after the controller explores. The fast
+tests check the trial's inputs and the ground truth the trial scores against.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
+from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.errors import InputError
 from screwgraph.experiments.open_trial import TrialConfig, TrialResult, run_trial
 from screwgraph.screw import JointType, point_velocity
-from screwgraph.world.scene import DEFAULT_SCENE
+from screwgraph.world.cabinet import FrontSpec
+from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 from screwgraph.world.sim_world import SimWorld
 
 
@@ -36,6 +40,46 @@ def test_wrong_prior_trial_opens_the_front_within_joint_limits_and_speeds(front,
     assert len(frames) == pytest.approx(25 * result.sim_time_s, rel=0.05)
     json.dumps(result.to_json_dict())
     assert all(0.0 <= h["opened"] <= result.opened + 1e-9 for h in result.history)
+
+
+def _slider_scene(front: str, slide_to: str) -> SceneDescription:
+    """The default scene with ``front`` replaced by a sliding door of the same size (handle at its
+    trailing edge)."""
+    cabinet = DEFAULT_SCENE.cabinets[0]
+    rows = tuple(tuple(FrontSpec(f.name, "slider", f.width_m, f.height_m, slide_to=slide_to) if f.name == front else f
+                       for f in row) for row in cabinet.rows)
+    return dataclasses.replace(DEFAULT_SCENE, cabinets=(dataclasses.replace(cabinet, rows=rows),))
+
+
+# (front, slide_to, prior, seed): without exploration each fails with no_motion. The wrong prior's hinge
+# at a panel edge and the no-prior pull-back both pull the handle out of the panel; the pull-back's
+# sideways push (the arm's coupled Cartesian stiffness) opens some sliders (e.g. front_a sliding right)
+# but pushes these against their closed stop.
+SLIDERS_THE_GUESS_CANNOT_MOVE = [("front_a", "left", "none", 0), ("front_b", "right", "none", 0),
+                                 ("front_a", "right", "wrong", 1), ("front_b", "left", "wrong", 0)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("front, slide_to, prior, seed", SLIDERS_THE_GUESS_CANNOT_MOVE)
+def test_a_slider_the_guess_cannot_move_opens_after_compliant_exploration(front, slide_to, prior, seed):
+    result = run_trial(TrialConfig(scene=_slider_scene(front, slide_to), front=front, prior=prior, seed=seed))
+    assert result.front_kind == "slider"
+    explored = [(t, e) for t, e in result.events if e.startswith("explore")]
+    assert len(explored) == 2, result.events
+    assert "no progress along the" in explored[0][1] and "followed direction" in explored[1][1]
+    assert explored[1][0] - explored[0][0] < 4.0  # bounded: the release and at most two strokes here
+    assert result.success, (result.failure, result.opened, result.events)
+    assert result.limit_violations == 0 and result.velocity_violations == 0
+    assert result.joint_type_est == "prismatic" and result.tangent_similarity > 0.99
+    assert not (result.slipped or result.grasp_lost)
+
+
+@pytest.mark.slow
+def test_without_exploration_a_slider_pulled_out_of_its_plane_does_not_move():
+    result = run_trial(TrialConfig(scene=_slider_scene("front_a", "left"), front="front_a", prior="wrong", seed=0,
+                                   controller=OpeningConfig(explore=False)))
+    assert result.failure == "no_motion" and result.opened < 0.005
+    assert not any(e.startswith("explore") for _, e in result.events)
 
 
 def test_trial_config_rejects_an_unknown_front_listing_the_valid_names():

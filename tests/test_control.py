@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from screwgraph.control.differential_ik import DifferentialIK, IKConfig, pose_error
+from screwgraph.control.exploration import CompliantProbe, Exploration, probe_directions
 from screwgraph.control.opening_controller import (
     OpeningConfig,
     OpeningController,
@@ -358,3 +359,89 @@ def test_opening_config_validates_its_fields():
         OpeningConfig(tcp_speed_m_s=-1.0)
     with pytest.raises(InputError, match="opening_stiffness_nm_rad"):
         OpeningConfig(opening_stiffness_nm_rad=(1.0, 2.0))
+    with pytest.raises(InputError, match="max_explorations"):
+        OpeningConfig(max_explorations=-1)
+    with pytest.raises(InputError, match="probe_success_m must be less than probe_distance_m"):
+        OpeningConfig(probe_distance_m=0.01, probe_success_m=0.02)
+    with pytest.raises(InputError, match="probe_dwell_s"):
+        OpeningConfig(probe_dwell_s=-0.1)
+
+
+# --- exploration -----------------------------------------------------------------------------------
+
+BAR, ACROSS, NORMAL = T_HANDLE[:3, 0], T_HANDLE[:3, 1], T_HANDLE[:3, 2]
+
+
+def test_probe_directions_of_a_stalled_pull_are_the_four_front_plane_directions_across_the_bar_first():
+    directions = probe_directions(0.06 * NORMAL, BAR, ACROSS, NORMAL)
+    np.testing.assert_allclose(directions, [ACROSS, -ACROSS, BAR, -BAR], atol=1e-12)
+    # A wrong hinge just beside the handle pulls out of the panel and sideways: if that moved nothing,
+    # the side it pulled towards is likely the closing one; a hinge farther away pulls too little sideways.
+    directions = probe_directions(NORMAL + 1.0 * ACROSS, BAR, ACROSS, NORMAL)
+    np.testing.assert_allclose(directions, [-ACROSS, BAR, -BAR, NORMAL, ACROSS], atol=1e-12)  # tried: last
+    directions = probe_directions(NORMAL + 0.3 * ACROSS, BAR, ACROSS, NORMAL)
+    np.testing.assert_allclose(directions, [ACROSS, -ACROSS, BAR, -BAR], atol=1e-12)
+    # One that pulls mostly sideways leaves that side out (tried), but adds the pull out of the panel.
+    directions = probe_directions(NORMAL + 3.0 * ACROSS, BAR, ACROSS, NORMAL)
+    np.testing.assert_allclose(directions, [-ACROSS, BAR, -BAR, NORMAL], atol=1e-12)
+
+
+def test_probe_directions_of_an_in_plane_guess_add_the_pull_out_and_the_guess_reversed_first():
+    directions = probe_directions(-0.05 * ACROSS, BAR, ACROSS, NORMAL)
+    np.testing.assert_allclose(directions, [ACROSS, BAR, -BAR, NORMAL], atol=1e-12)
+    with pytest.raises(InputError, match="finite 3-vectors"):
+        probe_directions(NORMAL, np.zeros(3), ACROSS, NORMAL)
+
+
+def test_compliant_probe_releases_then_strokes_out_and_back_and_stops_where_the_grasp_follows():
+    p0 = np.array([0.7, 0.1, 0.5])
+    lead = 0.03 * NORMAL
+    probe = CompliantProbe(p0, [ACROSS, -ACROSS], distance_m=0.025, speed_m_s=0.05, success_m=0.012, dwell_s=0.2,
+                           t0=1.0, p_setpoint_world=p0 + lead)
+    assert probe.release_s == pytest.approx(1.5 * 0.03 / 0.05) and probe.stroke_s == pytest.approx(0.75)
+    assert probe.duration_s == pytest.approx(probe.release_s + 2 * (2 * 0.75 + 0.2))
+    np.testing.assert_allclose(probe.offset(1.0), lead, atol=1e-12)  # starts at the set point
+    t1 = 1.0 + probe.release_s  # released: the first stroke starts
+    np.testing.assert_allclose(probe.offset(t1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(probe.offset(t1 + 0.75 + 0.1), 0.025 * ACROSS, atol=1e-12)  # dwell at the far end
+    np.testing.assert_allclose(probe.offset(t1 + 1.7 - 1e-9), 0.0, atol=1e-9)  # back
+    np.testing.assert_allclose(probe.offset(t1 + 1.7 + 0.75), -0.025 * ACROSS, atol=1e-12)  # second stroke
+    ts = np.arange(1.0, 1.0 + probe.duration_s, 0.01)
+    assert max(np.linalg.norm(probe.offset(t) - lead * (t <= 1.0)) for t in ts) <= 0.03 + 1e-9
+    # A blocked first direction (the grasp gives 3 mm), a free second one (it follows the set point).
+    for t in ts:
+        offset = probe.offset(t)
+        measured = p0 + (0.1 * offset if probe.index(t) == 0 else offset if probe.index(t) == 1 else 0.0)
+        state = probe.update(t, measured)
+        if state != "probing":
+            break
+    assert state == "moved" and probe.found_index == 1
+    np.testing.assert_allclose(probe.found, -ACROSS)
+    assert probe.best_progress_m[0] == pytest.approx(0.0025, abs=1e-6) and probe.best_progress_m[1] >= 0.012
+
+
+def test_compliant_probe_is_exhausted_when_nothing_moves():
+    p0 = np.zeros(3)
+    probe = CompliantProbe(p0, [ACROSS, BAR], 0.02, 0.05, 0.01, 0.0, t0=0.0)
+    ts = np.arange(0.0, probe.duration_s + 0.05, 0.01)
+    states = np.array([probe.update(t, p0 + 0.002 * ACROSS) for t in ts])
+    assert set(states[ts < probe.duration_s - 1e-9]) == {"probing"}
+    assert set(states[ts > probe.duration_s]) == {"exhausted"}
+    assert probe.found is None and max(probe.best_progress_m) == pytest.approx(0.002)
+    with pytest.raises(InputError, match="distance_m"):
+        CompliantProbe(p0, [ACROSS], 0.0, 0.05, 0.01, 0.0, t0=0.0)
+
+
+def test_exploration_releases_the_lead_rotation_and_keeps_the_measured_orientation_while_probing():
+    T_meas = grasp_candidates(T_HANDLE)[0]
+    T_set = T_meas.copy()
+    T_set[:3, :3] = gtsam.Rot3.Rz(0.2).matrix() @ T_meas[:3, :3]
+    T_set[:3, 3] += 0.03 * NORMAL
+    exploration = Exploration(T_meas, T_set, NORMAL, OpeningConfig(), t0=0.0)
+    assert len(exploration.directions) == 4
+    np.testing.assert_allclose(exploration.target(0.0), T_set, atol=1e-9)
+    t1 = exploration.probe.release_s
+    T = exploration.target(t1 + exploration.probe.stroke_s)
+    np.testing.assert_allclose(T[:3, :3], T_meas[:3, :3], atol=1e-12)
+    assert np.linalg.norm(T[:3, 3] - T_meas[:3, 3]) == pytest.approx(OpeningConfig().probe_distance_m)
+

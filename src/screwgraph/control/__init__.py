@@ -10,5 +10,9 @@ Modules:
     differential_ik    one QP step of differential IK (mink + daqp) with position and velocity bounds
     opening_schedule   the paper's ``theta_{t+1} = theta_t + g_v dt`` schedule, anchored to the progress
     prior_source       starting guesses of the twist: none, truth, wrong, noisy
+    opening_config     the controller's settings and joint impedances
+    grasp_motions      grasp planning, the approach / insert / close-gripper phases and their motions
+    estimate_supervisor forces an estimator re-solve when the estimate keeps missing the measured path
+    exploration        compliant probing for a free direction when the guess moves nothing
     opening_controller approach, pre-grasp, grasp, close the gripper, open in closed loop at 100 Hz
 """

@@ -26,6 +26,12 @@ from screwgraph.world.cabinet import FRONT_KINDS, CabinetSpec, FrontSpec
 from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 
 DEFAULT_KINDS = ("left", "right", "drawer", "top", "bottom", "slider")
+
+#: Placement of the trial cabinets relative to the default scene's (0.8 m in front of the base).
+#: Measured with the wrong prior, 24 trials: 3-4 of 20 doors and drawers fail as 'unreachable' (a
+#: front 0.2-0.27 m to the side pulls the arm out of its workspace) whether the cabinet stands at
+#: 0.8 m or 5 cm closer; see docs/simulation.md.
+X_SHIFT_M, X_JITTER_M, Y_JITTER_M, YAW_JITTER_DEG = 0.0, 0.04, 0.05, 8.0
 PRIORS = ("none", "wrong", "truth", "noisy")
 
 
@@ -45,8 +51,9 @@ def trial_scene(rng: np.random.Generator, kind: str) -> tuple[SceneDescription, 
     x, y, _ = base.position_world_m
     cabinet = CabinetSpec(
         name="cabinet", rows=((fronts[0], fronts[1]), (fronts[2], fronts[3])),
-        position_world_m=(x + float(rng.uniform(-0.04, 0.04)), y + float(rng.uniform(-0.05, 0.05)), 0.0),
-        yaw_deg=base.yaw_deg + float(rng.uniform(-8.0, 8.0)), depth_m=base.depth_m,
+        position_world_m=(x + float(rng.uniform(-X_JITTER_M, X_JITTER_M)) + X_SHIFT_M,
+                          y + float(rng.uniform(-Y_JITTER_M, Y_JITTER_M)), 0.0),
+        yaw_deg=base.yaw_deg + float(rng.uniform(-YAW_JITTER_DEG, YAW_JITTER_DEG)), depth_m=base.depth_m,
         plinth_height_m=base.plinth_height_m)
     return SceneDescription(cabinets=(cabinet,), camera=DEFAULT_SCENE.camera), names[slot]
 

@@ -1,0 +1,160 @@
+"""Settings of the opening controller (:class:`OpeningConfig`) and the arm's two joint impedances.
+
+Compliance: the approach runs stiff (``approach_stiffness_nm_rad``, the robot's defaults) for accurate
+positioning; the opening runs soft (``opening_stiffness_nm_rad``, about a third). See
+:mod:`screwgraph.control.opening_controller` for why, and :mod:`screwgraph.control.exploration` for the
+probing that the ``explore*`` / ``probe_*`` settings govern.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from screwgraph.control.differential_ik import IKConfig
+from screwgraph.errors import InputError
+
+#: The robot's default joint impedance (KUKA examples: a few hundred to a thousand N m/rad).
+APPROACH_STIFFNESS_NM_RAD = (1000.0, 1000.0, 800.0, 800.0, 500.0, 300.0, 200.0)
+#: Softer for the opening: see :mod:`screwgraph.control.opening_controller`.
+OPENING_STIFFNESS_NM_RAD = (400.0, 400.0, 300.0, 300.0, 150.0, 100.0, 60.0)
+
+
+@dataclass(frozen=True)
+class OpeningConfig:
+    """Settings of the opening controller (SI units; angles in radians).
+
+    Attributes:
+        control_rate_hz: rate of the control loop (the paper's iiwa loop: 100 Hz here).
+        pregrasp_distance_m: pre-grasp standoff in front of the handle, along its z (the largest IK
+            reaches up to this; at least ``min_pregrasp_distance_m``, or the handle is unreachable).
+        min_pregrasp_distance_m: see above; the open fingers' tips clear the bar from 4 cm.
+        approach_speed_rad_s: peak TCP rotation speed moving onto the bar.
+        insert_speed_m_s: peak TCP speed moving onto the bar.
+        reach_tolerance_m, reach_tolerance_rad: how close the measured TCP must get to a pose.
+        reach_timeout_s: extra time after a motion to get within tolerance before ``unreachable``.
+        gripper_close_time_s: time given to the gripper to close.
+        grip_width_range_m: plausible gripper widths around the bar after closing; outside: grasp failed.
+        approach_stiffness_nm_rad, opening_stiffness_nm_rad: joint impedance of the two stages.
+        tcp_speed_m_s: speed of the grasp point along the estimated path, sets ``g_v``.
+        max_rate_rad_s: cap on ``g_v`` for hinges whose axis passes close to the grasp.
+        max_lead_m: the most the set point may lead the measured progress, along the path.
+        open_limit_rad, open_limit_m: where the schedule turns back (hinges, slides).
+        close_after_opening: close the object again after reaching the limit (the paper's reversal).
+        free_bar_rotation: while opening, let the set point follow the measured rotation about the bar
+            axis (TCP x), a passive revolute joint in software. Parallel pads hold a round bar against
+            turning about its axis only by friction (at most 2 mu F r = 4 N m here, about 2 N m measured
+            while the pads also pull); with a hinge parallel to the bar (side-hinged doors, flaps) and a
+            wrong estimate, the arm's impedance resists the door's turn of the gripper with more than
+            that, so the bar turns between the pads and the measured orientation lags the door. Following
+            removes the spring part of that resistance (the impedance's damping and the coupling of the
+            joint springs at the TCP remain: measured on the default left door with the wrong prior, the
+            gripper still turned only 2 deg while the door turned 12 deg), which is why the trials also
+            model the rotation measurement as noisy (5 deg).
+        stall_time_s, stall_progress_m: an opening that gains less than ``stall_progress_m`` of TCP
+            displacement in ``stall_time_s`` has reached an end stop (turn back) or, below
+            ``no_motion_m`` in total, does not move at all (``no_motion``).
+        no_motion_m: see above.
+        tracking_limit_m: IK set point farther than this from its target for ``tracking_timeout_s``
+            means the path leaves the arm's workspace (``unreachable``).
+        tracking_timeout_s: see above.
+        history_period_s: how often the estimate is logged to :attr:`OpeningController.history`.
+        resolve_on_mismatch: a supervisor on the estimator. Every ``mismatch_check_every`` selected
+            measurements, the RMS distance of the measured grasp positions from the path the current
+            estimate predicts is computed; above ``mismatch_rms_m`` at two checks in a row, the estimate
+            no longer explains the motion, and the controller asks the estimator for a batch re-solve
+            (``solve_batch``), at most each time the number of measurements has grown by half and not
+            beyond ``max_forced_resolve_measurements`` (a re-solve costs about 0.1 s of CPU per
+            measurement with a prior). (The online estimator's last
+            scheduled re-solve is early, at 20 measurements in the trials; after it, a model chosen on a
+            short arc can stay chosen while the other model's iSAM2 sits in a poor minimum: a
+            prismatic estimate then follows the chord of a door's arc.)
+        mismatch_rms_m, mismatch_check_every, max_forced_resolve_measurements: see above.
+        explore: when the opening makes no progress along the current guess, probe compliantly for a
+            direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
+            (``no_motion``). It starts when the grasp has gained less than ``stall_progress_m`` for
+            ``explore_after_s`` while the set point leads (the anchored schedule), and either the grasp
+            has moved less than ``no_motion_m`` since the grasp (or since the last exploration), or the
+            controller still follows its fallback guess (no estimate, or the estimator says rigid).
+            Each exploration probes the directions of ``probe_directions`` with out-and-back strokes of
+            ``probe_distance_m`` at ``probe_speed_m_s`` (peak), resting ``probe_dwell_s`` at the far end;
+            the first along which the measured grasp follows by ``probe_success_m`` becomes the fallback
+            guess (a translation along it, until the estimator, which saw the motion, has an estimate),
+            and the opening resumes from there. At most ``max_explorations`` per opening; after that, or
+            when no direction moved, the no-motion rule above applies.
+        explore_after_s, probe_distance_m, probe_speed_m_s, probe_success_m, probe_dwell_s,
+            max_explorations: see above.
+        ik: the differential IK's settings.
+    """
+
+    control_rate_hz: float = 100.0
+    pregrasp_distance_m: float = 0.11
+    min_pregrasp_distance_m: float = 0.05
+    approach_speed_rad_s: float = 1.2
+    insert_speed_m_s: float = 0.08
+    reach_tolerance_m: float = 0.005
+    reach_tolerance_rad: float = float(np.deg2rad(3.0))
+    reach_timeout_s: float = 2.0
+    gripper_close_time_s: float = 0.6
+    grip_width_range_m: tuple[float, float] = (0.008, 0.05)
+    approach_stiffness_nm_rad: tuple[float, ...] = APPROACH_STIFFNESS_NM_RAD
+    opening_stiffness_nm_rad: tuple[float, ...] = OPENING_STIFFNESS_NM_RAD
+    tcp_speed_m_s: float = 0.06
+    max_rate_rad_s: float = 0.4
+    max_lead_m: float = 0.03
+    open_limit_rad: float = float(np.deg2rad(70.0))
+    open_limit_m: float = 0.30
+    close_after_opening: bool = False
+    free_bar_rotation: bool = True
+    stall_time_s: float = 2.0
+    stall_progress_m: float = 0.003
+    no_motion_m: float = 0.01
+    tracking_limit_m: float = 0.02
+    tracking_timeout_s: float = 1.0
+    history_period_s: float = 0.1
+    resolve_on_mismatch: bool = True
+    mismatch_rms_m: float = 0.002
+    mismatch_check_every: int = 10
+    max_forced_resolve_measurements: int = 100
+    explore: bool = True
+    explore_after_s: float = 1.0
+    probe_distance_m: float = 0.025
+    probe_speed_m_s: float = 0.06
+    probe_success_m: float = 0.012
+    probe_dwell_s: float = 0.25
+    max_explorations: int = 2
+    ik: IKConfig = field(default_factory=IKConfig)
+
+    def __post_init__(self):
+        positive = ("control_rate_hz", "pregrasp_distance_m", "min_pregrasp_distance_m", "approach_speed_rad_s",
+                    "insert_speed_m_s", "reach_tolerance_m", "reach_tolerance_rad", "reach_timeout_s",
+                    "gripper_close_time_s", "tcp_speed_m_s", "max_rate_rad_s", "max_lead_m", "open_limit_rad",
+                    "open_limit_m", "stall_time_s", "stall_progress_m", "no_motion_m", "tracking_limit_m",
+                    "tracking_timeout_s", "history_period_s", "mismatch_rms_m", "mismatch_check_every",
+                    "max_forced_resolve_measurements", "explore_after_s",
+                    "probe_distance_m", "probe_speed_m_s", "probe_success_m")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise InputError(f"OpeningConfig.{name} must be a positive number, got {value!r}")
+        for name in ("approach_stiffness_nm_rad", "opening_stiffness_nm_rad"):
+            k = np.asarray(getattr(self, name), dtype=float)
+            if k.shape != (7,) or not np.all(np.isfinite(k)) or np.any(k < 0):
+                raise InputError(f"OpeningConfig.{name} must be 7 non-negative stiffnesses in N m/rad, got {k}")
+        if not (isinstance(self.probe_dwell_s, (int, float)) and np.isfinite(self.probe_dwell_s)
+                and self.probe_dwell_s >= 0):
+            raise InputError(f"OpeningConfig.probe_dwell_s must be a non-negative number, got {self.probe_dwell_s!r}")
+        if isinstance(self.max_explorations, bool) or not isinstance(self.max_explorations, int) \
+                or self.max_explorations < 0:
+            raise InputError(f"OpeningConfig.max_explorations must be a non-negative integer, got "
+                             f"{self.max_explorations!r}")
+        if self.probe_success_m >= self.probe_distance_m:
+            raise InputError("OpeningConfig.probe_success_m must be less than probe_distance_m")
+        low, high = self.grip_width_range_m
+        if not 0.0 <= low < high:
+            raise InputError(f"OpeningConfig.grip_width_range_m must be (low, high) with 0 <= low < high")
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
