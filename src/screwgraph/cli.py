@@ -60,6 +60,9 @@ def _experiment_parser(sub) -> None:
                     help="starting guess of the joint (default wrong)")
     fs.add_argument("--kinds", default="left,right,drawer,top,bottom,slider",
                     help="front kinds the trials cycle through (comma-separated)")
+    fs.add_argument("--placement", choices=("side", "facing"), default="side",
+                    help="side (default): the cabinet stays near the default position, so targets may sit "
+                         "0.2-0.27 m to the side; facing: the robot stands in front of the target front")
     fs.add_argument("--seed", type=int, default=0)
     fs.add_argument("--out", default="results/full-system", help="folder for JSON and Markdown")
 

@@ -13,6 +13,7 @@ the robot succeeded although it was. Writes ``results.json`` and ``results.md`` 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -35,8 +36,20 @@ X_SHIFT_M, X_JITTER_M, Y_JITTER_M, YAW_JITTER_DEG = 0.0, 0.04, 0.05, 8.0
 PRIORS = ("none", "wrong", "truth", "noisy")
 
 
-def trial_scene(rng: np.random.Generator, kind: str) -> tuple[SceneDescription, str]:
-    """A 2 x 2 cabinet of identical-looking fronts, one of which (the target, upper row) is of ``kind``."""
+#: ``side`` is the default: measured with the wrong prior over 24 trials, hinged doors and drawers open
+#: 16/20 with it and 12/20 with ``facing`` (a handle straight in front of the base at 0.75 m is harder to
+#: approach and follow for this arm than one 0.2 m to the side).
+PLACEMENTS = ("side", "facing")
+
+
+def trial_scene(rng: np.random.Generator, kind: str, placement: str = "side") -> tuple[SceneDescription, str]:
+    """A 2 x 2 cabinet of identical-looking fronts, one of which (the target, upper row) is of ``kind``.
+
+    ``placement``: ``side`` jitters the cabinet around the default scene's position, so the target's
+    handle may sit 0.2-0.27 m to the side of the robot; ``facing`` then slides the cabinet sideways so
+    that the robot stands in front of the target (handle within ``Y_JITTER_M`` of the base), as a
+    mobile base or the paper's set-up would place it.
+    """
     others = [k for k in ("left", "right", "drawer", "top") if k != kind]
     kinds = [kind] + list(rng.choice(others, size=3, replace=False))
     # The target sits in the upper row, at the default scene's reachable heights (0.7-0.9 m): a low
@@ -55,17 +68,38 @@ def trial_scene(rng: np.random.Generator, kind: str) -> tuple[SceneDescription, 
                           y + float(rng.uniform(-Y_JITTER_M, Y_JITTER_M)), 0.0),
         yaw_deg=base.yaw_deg + float(rng.uniform(-YAW_JITTER_DEG, YAW_JITTER_DEG)), depth_m=base.depth_m,
         plinth_height_m=base.plinth_height_m)
-    return SceneDescription(cabinets=(cabinet,), camera=DEFAULT_SCENE.camera), names[slot]
+    scene = SceneDescription(cabinets=(cabinet,), camera=DEFAULT_SCENE.camera)
+    if placement == "facing":
+        handle_y = _handle_position_world(scene, names[slot])[1]
+        px, py, pz = cabinet.position_world_m
+        offset = float(rng.uniform(-Y_JITTER_M, Y_JITTER_M))
+        cabinet = dataclasses.replace(cabinet, position_world_m=(px, py - handle_y + offset, pz))
+        scene = SceneDescription(cabinets=(cabinet,), camera=DEFAULT_SCENE.camera)
+    elif placement != "side":
+        raise InputError(f"unknown placement {placement!r}; use one of {', '.join(PLACEMENTS)}")
+    return scene, names[slot]
 
 
-def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS, progress=None) -> dict:
+def _handle_position_world(scene: SceneDescription, front: str) -> np.ndarray:
+    import mujoco
+
+    from screwgraph.world.scene import build_scene
+
+    model = build_scene(scene)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    return np.array(data.site(f"{front}_handle").xpos)
+
+
+def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS, progress=None,
+                    placement: str = "side") -> dict:
     """Run the trials; returns the JSON-ready results (per-trial records and the summary)."""
     from screwgraph.experiments.open_trial import TrialConfig, run_trial
 
     records = []
     for i in range(trials):
         kind = kinds[i % len(kinds)]
-        scene, front = trial_scene(np.random.default_rng([seed, i]), kind)
+        scene, front = trial_scene(np.random.default_rng([seed, i]), kind, placement)
         result = run_trial(TrialConfig(scene=scene, front=front, prior=prior, seed=seed * 1000 + i))
         record = result.to_json_dict()
         record.pop("history", None)
@@ -74,7 +108,8 @@ def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS,
         if progress is not None:
             progress(f"trial {i + 1}/{trials} {kind:7s} {'ok ' if record['success'] else 'FAIL'} "
                      f"({record.get('failure') or 'opened'}), est {record['joint_type_est']}")
-    return {"prior": prior, "trials": trials, "seed": seed, "kinds": list(kinds), "records": records,
+    return {"prior": prior, "trials": trials, "seed": seed, "kinds": list(kinds), "placement": placement,
+            "records": records,
             "summary": summarise(records)}
 
 
@@ -110,7 +145,8 @@ def _mean(values) -> float | None:
 
 def markdown_table(results: dict) -> str:
     s = results["summary"]
-    lines = [f"# Full-system experiment (prior: {results['prior']}, {results['trials']} trials, seed {results['seed']})",
+    lines = [f"# Full-system experiment (prior: {results['prior']}, {results['trials']} trials, seed {results['seed']}, "
+             f"placement: {results.get('placement', 'side')})",
              "",
              "| kind | successes | prior wrong | success with wrong prior | type right | mean TS | failures |",
              "|---|---|---|---|---|---|---|"]
@@ -140,7 +176,7 @@ def run_from_args(args) -> int:
     def progress(message: str) -> None:
         print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
 
-    results = run_full_system(args.trials, args.prior, args.seed, kinds, progress)
+    results = run_full_system(args.trials, args.prior, args.seed, kinds, progress, args.placement)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
