@@ -3,10 +3,10 @@
 Usage:
     screwgraph estimate                       # the bundled example door trajectory
     screwgraph estimate FILE [--json]         # CSV (t,x,y,z,qx,qy,qz,qw) or 'x y z [qx qy qz qw]' rows
-    screwgraph open [--scene FILE | --object FILE.xml --handle-site NAME] [--door N] [--prior none|truth|wrong|noisy]
-                    [--seed S] [--json] [--video PATH.gif]
+    screwgraph open [--scene FILE | --object FILE.xml --handle-site NAME [--joint NAME] [--object-pose x,y,z,yaw]]
+                    [--door N] [--prior none|truth|wrong|noisy] [--seed S] [--json] [--video PATH.gif]
     screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
-    screwgraph experiment full-system [--trials 20] [--prior wrong] [--out results/full-system]
+    screwgraph experiment full-system [--trials 20] [--prior wrong] [--placement side|facing] [--out DIR]
     screwgraph bench estimator [--out results/bench-estimator.json]
     screwgraph bench sim [--out results/bench-sim.json]
 
