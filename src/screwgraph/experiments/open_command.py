@@ -109,7 +109,7 @@ def run_from_args(args) -> int:
     config = trial_config_from_args(args)
     if args.video is not None and Path(args.video).suffix.lower() != ".gif":
         raise InputError(f"--video writes an animated GIF; give a path ending in .gif, not {args.video!r}")
-    frames, opening = [], []
+    frames = []
 
     def on_frame(world, t: float) -> None:
         if args.video is not None:

@@ -74,7 +74,8 @@ def plot_estimate_history(history: list[dict], truth_twist_world, joint_type_tru
     errors = [axis_error_deg(h["twist"], truth_twist_world) for h in history]
     ax.plot(t, errors, color="tab:green")
     ax.set_ylabel("axis error (deg)")
-    ax.set_yscale("log") if np.nanmax(np.r_[errors, 1.0]) > 20 else None
+    if np.nanmax(np.r_[errors, 1.0]) > 20:
+        ax.set_yscale("log")
     ax.grid(alpha=0.3)
     ax = axes[2]
     if opening:

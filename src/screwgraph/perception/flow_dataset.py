@@ -147,7 +147,8 @@ def articulation_flow(points: np.ndarray, axis_direction: np.ndarray, axis_point
 
 def normalise_flow(flow: np.ndarray) -> tuple[np.ndarray, float]:
     """``(flow / max_norm, max_norm)``: FlowBot3D's normalisation, the largest flow on the part becomes 1."""
-    max_norm = float(np.max(np.linalg.norm(flow, axis=1)))
+    flow = np.asarray(flow, dtype=float)
+    max_norm = float(np.max(np.linalg.norm(flow, axis=1))) if len(flow) else 0.0
     if max_norm < 1e-9:
         raise InputError("the part does not move (all flow vectors are zero)")
     return flow / max_norm, max_norm

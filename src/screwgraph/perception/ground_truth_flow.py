@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
+from screwgraph.perception import flow_dataset
 from screwgraph.perception.point_cloud import masked_cloud
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.screw import JointType
@@ -28,11 +29,7 @@ from screwgraph.world.cabinet import front_joint_truth
 
 def normalise_flow(flow: np.ndarray) -> np.ndarray:
     """Scale ``(N, 3)`` flow so that its longest vector has length 1 (Flowbot3D's normalisation)."""
-    flow = np.asarray(flow, dtype=float)
-    longest = float(np.linalg.norm(flow, axis=1).max()) if len(flow) else 0.0
-    if longest <= 0.0:
-        raise InputError("the flow is zero everywhere: the points do not move")
-    return flow / longest
+    return flow_dataset.normalise_flow(flow)[0]
 
 
 def articulation_flow_world(model: mujoco.MjModel, data: mujoco.MjData, front_name: str,
@@ -40,11 +37,8 @@ def articulation_flow_world(model: mujoco.MjModel, data: mujoco.MjData, front_na
     """Normalised flow (world frame) of ``(N, 3)`` world points that move with front ``front_name``."""
     truth = front_joint_truth(model, data, front_name)
     p = np.atleast_2d(np.asarray(points_world, dtype=float))
-    if truth.joint_type is JointType.PRISMATIC:
-        velocity = np.broadcast_to(truth.axis_direction_world, p.shape)
-    else:
-        velocity = np.cross(truth.axis_direction_world, p - truth.axis_point_world)
-    return normalise_flow(velocity)
+    axis_point = None if truth.joint_type is JointType.PRISMATIC else truth.axis_point_world
+    return normalise_flow(flow_dataset.articulation_flow(p, truth.axis_direction_world, axis_point))
 
 
 def flow_by_moving_the_joint(model: mujoco.MjModel, data: mujoco.MjData, front_name: str,
