@@ -17,6 +17,7 @@ from screwgraph.control.opening_controller import (
     OpeningConfig,
     OpeningController,
     follow_about_bar,
+    follow_all_but_approach,
     grasp_candidates,
     offset_along_approach,
 )
@@ -344,6 +345,38 @@ def test_follow_about_bar_takes_only_the_rotation_about_the_tcp_x_axis_from_the_
     np.testing.assert_allclose(T[:3, 3], T_target[:3, 3])
     R_target_new = T_target[:3, :3].T @ T[:3, :3]
     np.testing.assert_allclose(gtsam.Rot3.Logmap(gtsam.Rot3(R_target_new)), [0.3, 0.0, 0.0], atol=0.02)
+
+
+def test_follow_all_but_approach_commands_only_the_rotation_about_the_tcp_z_axis():
+    T_target = grasp_candidates(T_HANDLE)[0]
+    T_meas = T_target.copy()
+    T_meas[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rx(0.3).matrix() @ gtsam.Rot3.Ry(-0.2).matrix()
+    T_meas[:3, 3] += 0.02
+    T_target_turned = T_target.copy()
+    T_target_turned[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rz(0.4).matrix()
+    T = follow_all_but_approach(T_target_turned, T_meas)
+    np.testing.assert_allclose(T[:3, 3], T_target[:3, 3])
+    # Relative to the measurement, the set point turns only about the measured TCP z ...
+    rotvec = gtsam.Rot3.Logmap(gtsam.Rot3(T_meas[:3, :3].T @ T[:3, :3]))
+    np.testing.assert_allclose(rotvec[:2], [0.0, 0.0], atol=1e-9)
+    # ... and the remaining rotation from the set point to the target has no twist about z (swing only).
+    q = gtsam.Rot3(T[:3, :3].T @ T_target_turned[:3, :3]).toQuaternion()
+    assert abs(q.z()) < 1e-9
+    # A target that is the measurement turned about its z is kept as it is.
+    T_turned_meas = T_meas.copy()
+    T_turned_meas[:3, :3] = T_meas[:3, :3] @ gtsam.Rot3.Rz(0.4).matrix()
+    np.testing.assert_allclose(follow_all_but_approach(T_turned_meas, T_meas)[:3, :3], T_turned_meas[:3, :3], atol=1e-9)
+    # A target that differs from the measurement by a turn about x (or y) alone is the measurement itself.
+    for turn in (gtsam.Rot3.Rx(0.3), gtsam.Rot3.Ry(-0.2)):
+        T_meas_turned = T_target.copy()
+        T_meas_turned[:3, :3] = T_target[:3, :3] @ turn.matrix()
+        np.testing.assert_allclose(follow_all_but_approach(T_target, T_meas_turned)[:3, :3], T_meas_turned[:3, :3],
+                                   atol=1e-9)
+
+
+def test_opening_config_rejects_an_unknown_free_rotation():
+    with pytest.raises(InputError, match="free_rotation must be one of none, bar, bar_and_closing"):
+        OpeningConfig(free_rotation="wrist")
 
 
 def test_controller_fails_unreachable_for_a_handle_out_of_reach():

@@ -129,6 +129,7 @@ class DifferentialIK:
         # one velocity-limited step: bound by the datasheet ranges only (q itself is inside them).
         self._fallback_limits = [mink.ConfigurationLimit(model, config.limit_gain, 0.0), velocity]
         self._tasks = [self._frame_task, self._posture_task]
+        self._frame_only = [self._frame_task]
 
     def set_posture(self, q_rad: np.ndarray) -> None:
         """Change the posture the null space is pulled towards."""
@@ -144,8 +145,11 @@ class DifferentialIK:
                              "linearise about a set point (which IK keeps inside), not a deflected measurement")
         return q
 
-    def step(self, q_rad: np.ndarray, T_world_target: np.ndarray, dt_s: float) -> np.ndarray:
-        """One IK step from ``q_rad`` towards ``T_world_target`` (4x4); returns the next set point (7,)."""
+    def step(self, q_rad: np.ndarray, T_world_target: np.ndarray, dt_s: float, posture: bool = True) -> np.ndarray:
+        """One IK step from ``q_rad`` towards ``T_world_target`` (4x4); returns the next set point (7,).
+
+        ``posture=False`` drops the posture task for this step (see :meth:`solve`).
+        """
         q = self._check_q(q_rad)
         if not (np.isfinite(dt_s) and dt_s > 0.0):
             raise InputError(f"dt_s must be a positive number of seconds, got {dt_s!r}")
@@ -155,11 +159,12 @@ class DifferentialIK:
         T_base_target = self.kinematics.T_base_world @ T_world_target
         self._configuration.update(q)
         self._frame_task.set_target(mink.SE3.from_matrix(T_base_target))
+        tasks = self._tasks if posture else self._frame_only
         try:
-            velocity = mink.solve_ik(self._configuration, self._tasks, dt_s, QP_SOLVER,
+            velocity = mink.solve_ik(self._configuration, tasks, dt_s, QP_SOLVER,
                                      damping=self.config.damping, limits=self._limits)
         except mink.NoSolutionFound:
-            velocity = mink.solve_ik(self._configuration, self._tasks, dt_s, QP_SOLVER,
+            velocity = mink.solve_ik(self._configuration, tasks, dt_s, QP_SOLVER,
                                      damping=self.config.damping, limits=self._fallback_limits)
         # The QP meets its bounds up to the solver's tolerance (about 1e-9 rad); clipping removes that last
         # round-off so that a caller's strict bound check (the iiwa's own) never trips on it.
@@ -168,12 +173,19 @@ class DifferentialIK:
 
     def solve(self, q_rad: np.ndarray, T_world_target: np.ndarray, dt_s: float = 0.01, max_steps: int = 500,
               tolerance_m: float = 1e-4, tolerance_rad: float = 1e-3) -> tuple[np.ndarray, bool]:
-        """Iterate :meth:`step` until the TCP is within tolerance of the target; returns (q, converged)."""
+        """Iterate :meth:`step` until the TCP is within tolerance of the target; returns (q, converged).
+
+        The posture task trades a little TCP error for a preferred posture: at a posture far from the
+        preferred one the iteration settles a few tenths of a millimetre short of the target (measured:
+        0.3 mm for handles 0.75 m from the base). The last quarter of the steps therefore run without it,
+        from the posture the first three quarters chose.
+        """
         q = self._check_q(q_rad)
-        for _ in range(max_steps):
+        with_posture = max_steps - max_steps // 4
+        for i in range(max_steps):
             distance, angle = pose_error(self.kinematics.T_world_grasp(q), T_world_target)
             if distance <= tolerance_m and angle <= tolerance_rad:
                 return q, True
-            q = self.step(q, T_world_target, dt_s)
+            q = self.step(q, T_world_target, dt_s, posture=i < with_posture)
         distance, angle = pose_error(self.kinematics.T_world_grasp(q), T_world_target)
         return q, bool(distance <= tolerance_m and angle <= tolerance_rad)

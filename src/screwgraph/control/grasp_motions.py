@@ -33,12 +33,27 @@ def grasp_candidates(T_world_handle: np.ndarray) -> list[np.ndarray]:
 def follow_about_bar(T_world_target: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
     """``T_world_target`` turned about its own x axis (the bar) to the measured TCP's rotation about it.
 
-    The other two rotations and the position stay the target's; see ``OpeningConfig.free_bar_rotation``.
+    The other two rotations and the position stay the target's; see ``OpeningConfig.free_rotation``.
     """
     R_target_meas = T_world_target[:3, :3].T @ T_world_grasp[:3, :3]
     phi = float(np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R_target_meas)))[0])
     T = np.array(T_world_target, dtype=float)
     T[:3, :3] = T_world_target[:3, :3] @ gtsam.Rot3.Rx(phi).matrix()
+    return T
+
+
+def follow_all_but_approach(T_world_target: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
+    """The measured TCP rotation, turned about its own z axis (the approach) to the target's twist about it.
+
+    Swing-twist split of the rotation from the measured TCP to the target: only its twist about the
+    TCP's z is kept, so the set point imposes no rotation about the bar (x) nor about the closing axis
+    (y); the position stays the target's. See ``OpeningConfig.free_rotation``.
+    """
+    R_meas = T_world_grasp[:3, :3]
+    q = gtsam.Rot3(R_meas.T @ T_world_target[:3, :3]).toQuaternion()
+    psi = 2.0 * float(np.arctan2(q.z(), q.w()))
+    T = np.array(T_world_target, dtype=float)
+    T[:3, :3] = R_meas @ gtsam.Rot3.Rz(psi).matrix()
     return T
 
 

@@ -15,6 +15,8 @@ import numpy as np
 from screwgraph.control.differential_ik import IKConfig
 from screwgraph.errors import InputError
 
+#: Rotations of the set point that follow the measured TCP instead of the plan (``OpeningConfig.free_rotation``).
+FREE_ROTATIONS = ("none", "bar", "bar_and_closing")
 #: The robot's default joint impedance (KUKA examples: a few hundred to a thousand N m/rad).
 APPROACH_STIFFNESS_NM_RAD = (1000.0, 1000.0, 800.0, 800.0, 500.0, 300.0, 200.0)
 #: Softer for the opening: see :mod:`screwgraph.control.opening_controller`.
@@ -42,14 +44,19 @@ class OpeningConfig:
         max_lead_m: the most the set point may lead the measured progress, along the path.
         open_limit_rad, open_limit_m: where the schedule turns back (hinges, slides).
         close_after_opening: close the object again after reaching the limit (the paper's reversal).
-        free_bar_rotation: while opening, let the set point follow the measured rotation about the bar
-            axis (TCP x), a passive revolute joint in software. Parallel pads hold a round bar against
-            turning about its axis only by friction (at most 2 mu F r = 4 N m here, about 2 N m measured
-            while the pads also pull); with a hinge parallel to the bar (side-hinged doors, flaps) and a
-            wrong estimate, the arm's impedance resists the door's turn of the gripper with more than
-            that, so the bar turns between the pads and the measured orientation lags the door. Following
-            removes the spring part of that resistance (the impedance's damping and the coupling of the
-            joint springs at the TCP remain: measured on the default left door with the wrong prior, the
+        free_rotation: which rotations of the opening's set point follow the measured TCP instead of the
+            plan, as passive joints in software: ``none``; ``bar`` (about the bar axis, TCP x); or
+            ``bar_and_closing`` (default: about TCP x and y, only the rotation about the approach axis z
+            is commanded). Parallel pads hold a round bar against turning about its axis only by friction
+            (at most 2 mu F r = 4 N m here, about 2 N m measured while the pads also pull), and against
+            turning about the closing axis only by the pads' torsional friction. With a wrong estimate,
+            the arm's impedance turns the gripper about those axes by more than the part does, the bar
+            turns between the pads, and the measured orientation shows a rotation the part never made:
+            with a wrong vertical-hinge prior on a drawer with a horizontal bar, the wrist yawed with the
+            plan and the estimator, seeing the yaw, kept the hinge (measured: ``unreachable`` after 9 cm;
+            with ``bar_and_closing`` the same trial opens 30 cm, typed prismatic). Following removes the
+            spring part of that resistance (the impedance's damping and the coupling of the joint springs
+            at the TCP remain: measured on the default left door with the wrong prior and ``bar``, the
             gripper still turned only 2 deg while the door turned 12 deg), which is why the trials also
             model the rotation measurement as noisy (5 deg).
         stall_time_s, stall_progress_m: an opening that gains less than ``stall_progress_m`` of TCP
@@ -106,7 +113,7 @@ class OpeningConfig:
     open_limit_rad: float = float(np.deg2rad(70.0))
     open_limit_m: float = 0.30
     close_after_opening: bool = False
-    free_bar_rotation: bool = True
+    free_rotation: str = "bar_and_closing"
     stall_time_s: float = 2.0
     stall_progress_m: float = 0.003
     no_motion_m: float = 0.01
@@ -151,6 +158,9 @@ class OpeningConfig:
                              f"{self.max_explorations!r}")
         if self.probe_success_m >= self.probe_distance_m:
             raise InputError("OpeningConfig.probe_success_m must be less than probe_distance_m")
+        if self.free_rotation not in FREE_ROTATIONS:
+            raise InputError(f"OpeningConfig.free_rotation must be one of {', '.join(FREE_ROTATIONS)}, "
+                             f"got {self.free_rotation!r}")
         low, high = self.grip_width_range_m
         if not 0.0 <= low < high:
             raise InputError(f"OpeningConfig.grip_width_range_m must be (low, high) with 0 <= low < high")
