@@ -16,8 +16,7 @@ from screwgraph.control.exploration import CompliantProbe, Exploration, probe_di
 from screwgraph.control.opening_controller import (
     OpeningConfig,
     OpeningController,
-    follow_about_bar,
-    follow_all_but_approach,
+    follow_measured_rotation,
     grasp_candidates,
     offset_along_approach,
 )
@@ -336,42 +335,25 @@ def test_grasp_candidates_approach_into_the_panel_and_close_across_the_bar():
     np.testing.assert_allclose(pre[:3, 3], T_HANDLE[:3, 3] + 0.1 * T_HANDLE[:3, 2], atol=1e-12)
 
 
-def test_follow_about_bar_takes_only_the_rotation_about_the_tcp_x_axis_from_the_measurement():
-    T_target = grasp_candidates(T_HANDLE)[0]
-    T_meas = T_target.copy()
-    T_meas[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rx(0.3).matrix() @ gtsam.Rot3.Ry(0.1).matrix()
-    T_meas[:3, 3] += 0.02
-    T = follow_about_bar(T_target, T_meas)
+@pytest.mark.parametrize("fraction", [(0.0, 1.0, 1.0), (0.0, 0.3, 1.0), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)])
+def test_follow_measured_rotation_commands_the_planned_fraction_of_the_rotation_per_tcp_axis(fraction):
+    T_meas = grasp_candidates(T_HANDLE)[0]
+    planned_from_meas = np.array([0.3, -0.2, 0.4])
+    T_target = T_meas.copy()
+    T_target[:3, :3] = T_meas[:3, :3] @ gtsam.Rot3.Expmap(planned_from_meas).matrix()
+    T_target[:3, 3] += 0.02
+    T = follow_measured_rotation(T_target, T_meas, fraction)
     np.testing.assert_allclose(T[:3, 3], T_target[:3, 3])
-    R_target_new = T_target[:3, :3].T @ T[:3, :3]
-    np.testing.assert_allclose(gtsam.Rot3.Logmap(gtsam.Rot3(R_target_new)), [0.3, 0.0, 0.0], atol=0.02)
-
-
-def test_follow_all_but_approach_commands_only_the_rotation_about_the_tcp_z_axis():
-    T_target = grasp_candidates(T_HANDLE)[0]
-    T_meas = T_target.copy()
-    T_meas[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rx(0.3).matrix() @ gtsam.Rot3.Ry(-0.2).matrix()
-    T_meas[:3, 3] += 0.02
-    T_target_turned = T_target.copy()
-    T_target_turned[:3, :3] = T_target[:3, :3] @ gtsam.Rot3.Rz(0.4).matrix()
-    T = follow_all_but_approach(T_target_turned, T_meas)
-    np.testing.assert_allclose(T[:3, 3], T_target[:3, 3])
-    # Relative to the measurement, the set point turns only about the measured TCP z ...
     rotvec = gtsam.Rot3.Logmap(gtsam.Rot3(T_meas[:3, :3].T @ T[:3, :3]))
-    np.testing.assert_allclose(rotvec[:2], [0.0, 0.0], atol=1e-9)
-    # ... and the remaining rotation from the set point to the target has no twist about z (swing only).
-    q = gtsam.Rot3(T[:3, :3].T @ T_target_turned[:3, :3]).toQuaternion()
-    assert abs(q.z()) < 1e-9
-    # A target that is the measurement turned about its z is kept as it is.
-    T_turned_meas = T_meas.copy()
-    T_turned_meas[:3, :3] = T_meas[:3, :3] @ gtsam.Rot3.Rz(0.4).matrix()
-    np.testing.assert_allclose(follow_all_but_approach(T_turned_meas, T_meas)[:3, :3], T_turned_meas[:3, :3], atol=1e-9)
-    # A target that differs from the measurement by a turn about x (or y) alone is the measurement itself.
-    for turn in (gtsam.Rot3.Rx(0.3), gtsam.Rot3.Ry(-0.2)):
-        T_meas_turned = T_target.copy()
-        T_meas_turned[:3, :3] = T_target[:3, :3] @ turn.matrix()
-        np.testing.assert_allclose(follow_all_but_approach(T_target, T_meas_turned)[:3, :3], T_meas_turned[:3, :3],
-                                   atol=1e-9)
+    np.testing.assert_allclose(rotvec, np.asarray(fraction) * planned_from_meas, atol=1e-9)
+
+
+def test_opening_config_splits_the_planned_rotation_by_free_rotation_mode():
+    assert OpeningConfig(free_rotation="none").planned_rotation_fraction == (1.0, 1.0, 1.0)
+    assert OpeningConfig(free_rotation="bar").planned_rotation_fraction == (0.0, 1.0, 1.0)
+    assert OpeningConfig(closing_planned_fraction=0.25).planned_rotation_fraction == (0.0, 0.25, 1.0)
+    with pytest.raises(InputError, match="closing_planned_fraction must be in \\[0, 1\\], got 1.5"):
+        OpeningConfig(closing_planned_fraction=1.5)
 
 
 def test_opening_config_rejects_an_unknown_free_rotation():

@@ -30,30 +30,19 @@ def grasp_candidates(T_world_handle: np.ndarray) -> list[np.ndarray]:
     return candidates
 
 
-def follow_about_bar(T_world_target: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
-    """``T_world_target`` turned about its own x axis (the bar) to the measured TCP's rotation about it.
+def follow_measured_rotation(T_world_target: np.ndarray, T_world_grasp: np.ndarray,
+                             planned_fraction: tuple[float, float, float]) -> np.ndarray:
+    """A set point between the measured TCP rotation and the planned one, per TCP axis.
 
-    The other two rotations and the position stay the target's; see ``OpeningConfig.free_rotation``.
+    With ``r = Log(R_grasp^T R_target)`` (the planned rotation seen from the measured TCP, in its frame),
+    the set point's rotation is ``R_grasp Exp(f * r)`` for ``f = planned_fraction`` about (x, y, z): 0
+    follows the measurement about that axis (a passive joint in software), 1 commands the plan. The
+    position stays the target's. See ``OpeningConfig.free_rotation``.
     """
-    R_target_meas = T_world_target[:3, :3].T @ T_world_grasp[:3, :3]
-    phi = float(np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R_target_meas)))[0])
+    R_meas = np.asarray(T_world_grasp, dtype=float)[:3, :3]
+    r = np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R_meas.T @ T_world_target[:3, :3])))
     T = np.array(T_world_target, dtype=float)
-    T[:3, :3] = T_world_target[:3, :3] @ gtsam.Rot3.Rx(phi).matrix()
-    return T
-
-
-def follow_all_but_approach(T_world_target: np.ndarray, T_world_grasp: np.ndarray) -> np.ndarray:
-    """The measured TCP rotation, turned about its own z axis (the approach) to the target's twist about it.
-
-    Swing-twist split of the rotation from the measured TCP to the target: only its twist about the
-    TCP's z is kept, so the set point imposes no rotation about the bar (x) nor about the closing axis
-    (y); the position stays the target's. See ``OpeningConfig.free_rotation``.
-    """
-    R_meas = T_world_grasp[:3, :3]
-    q = gtsam.Rot3(R_meas.T @ T_world_target[:3, :3]).toQuaternion()
-    psi = 2.0 * float(np.arctan2(q.z(), q.w()))
-    T = np.array(T_world_target, dtype=float)
-    T[:3, :3] = R_meas @ gtsam.Rot3.Rz(psi).matrix()
+    T[:3, :3] = R_meas @ gtsam.Rot3.Expmap(np.asarray(planned_fraction, dtype=float) * r).matrix()
     return T
 
 

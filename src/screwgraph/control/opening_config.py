@@ -45,20 +45,24 @@ class OpeningConfig:
         open_limit_rad, open_limit_m: where the schedule turns back (hinges, slides).
         close_after_opening: close the object again after reaching the limit (the paper's reversal).
         free_rotation: which rotations of the opening's set point follow the measured TCP instead of the
-            plan, as passive joints in software: ``none``; ``bar`` (about the bar axis, TCP x); or
-            ``bar_and_closing`` (default: about TCP x and y, only the rotation about the approach axis z
-            is commanded). Parallel pads hold a round bar against turning about its axis only by friction
-            (at most 2 mu F r = 4 N m here, about 2 N m measured while the pads also pull), and against
-            turning about the closing axis only by the pads' torsional friction. With a wrong estimate,
-            the arm's impedance turns the gripper about those axes by more than the part does, the bar
-            turns between the pads, and the measured orientation shows a rotation the part never made:
-            with a wrong vertical-hinge prior on a drawer with a horizontal bar, the wrist yawed with the
-            plan and the estimator, seeing the yaw, kept the hinge (measured: ``unreachable`` after 9 cm;
-            with ``bar_and_closing`` the same trial opens 30 cm, typed prismatic). Following removes the
-            spring part of that resistance (the impedance's damping and the coupling of the joint springs
-            at the TCP remain: measured on the default left door with the wrong prior and ``bar``, the
-            gripper still turned only 2 deg while the door turned 12 deg), which is why the trials also
-            model the rotation measurement as noisy (5 deg).
+            plan, as passive joints in software (``planned_rotation_fraction`` gives the per-axis split):
+            ``none``; ``bar`` (about the bar axis, TCP x); or ``bar_and_closing`` (default: about TCP x
+            fully, about the closing axis y except for ``closing_planned_fraction`` of the plan; the
+            rotation about the approach axis z is commanded). Parallel pads hold a round bar against
+            turning about its axis only by friction (at most 2 mu F r = 4 N m here, about 2 N m measured
+            while the pads also pull), and against turning about the closing axis only by the pads'
+            torsional friction. With a wrong estimate, the arm's impedance turns the gripper about those
+            axes by more than the part does, the bar turns between the pads, and the measured orientation
+            shows a rotation the part never made: with a wrong vertical-hinge prior on a drawer with a
+            horizontal bar and ``bar``, the wrist yawed with the plan and the estimator, seeing the yaw,
+            kept the hinge (measured: ``unreachable`` after 9 cm; with ``bar_and_closing`` the same trial
+            opens 30 cm, typed prismatic). Following the measurement fully is zero stiffness: the set
+            point chases the arm's own deflection and drifts; about the closing axis that drift wound the
+            wrist up on examples/objects/drawer.xml (``unreachable`` at 18 cm with fraction 0, opened 30 cm
+            with 0.3). The impedance's damping and the coupling of the joint springs at the TCP remain
+            (measured on the default left door with ``bar``: the gripper turned only 2 deg while the door
+            turned 12 deg), which is why the trials also model the rotation measurement as noisy (5 deg).
+        closing_planned_fraction: see ``free_rotation``.
         stall_time_s, stall_progress_m: an opening that gains less than ``stall_progress_m`` of TCP
             displacement in ``stall_time_s`` has reached an end stop (turn back) or, below
             ``no_motion_m`` in total, does not move at all (``no_motion``).
@@ -76,7 +80,11 @@ class OpeningConfig:
             measurement with a prior). (The online estimator's last
             scheduled re-solve is early, at 20 measurements in the trials; after it, a model chosen on a
             short arc can stay chosen while the other model's iSAM2 sits in a poor minimum: a
-            prismatic estimate then follows the chord of a door's arc.)
+            prismatic estimate then follows the chord of a door's arc. Measured on a top flap with the
+            wrong prior: the revolute model's iSAM2 had put new angles on the wrong branch, its data
+            error was 1e6 per observation, and prismatic stayed chosen to 55 deg; with the cap at 100
+            the last re-solve was at 90 measurements and the flap stopped short, with 200 a third
+            re-solve at 130 measurements typed it revolute and it opened.)
         mismatch_rms_m, mismatch_check_every, max_forced_resolve_measurements: see above.
         explore: when the opening makes no progress along the current guess, probe compliantly for a
             direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
@@ -114,6 +122,7 @@ class OpeningConfig:
     open_limit_m: float = 0.30
     close_after_opening: bool = False
     free_rotation: str = "bar_and_closing"
+    closing_planned_fraction: float = 0.3
     stall_time_s: float = 2.0
     stall_progress_m: float = 0.003
     no_motion_m: float = 0.01
@@ -123,7 +132,7 @@ class OpeningConfig:
     resolve_on_mismatch: bool = True
     mismatch_rms_m: float = 0.002
     mismatch_check_every: int = 10
-    max_forced_resolve_measurements: int = 100
+    max_forced_resolve_measurements: int = 200
     explore: bool = True
     explore_after_s: float = 1.0
     probe_distance_m: float = 0.025
@@ -161,9 +170,19 @@ class OpeningConfig:
         if self.free_rotation not in FREE_ROTATIONS:
             raise InputError(f"OpeningConfig.free_rotation must be one of {', '.join(FREE_ROTATIONS)}, "
                              f"got {self.free_rotation!r}")
+        if not (isinstance(self.closing_planned_fraction, (int, float))
+                and 0.0 <= self.closing_planned_fraction <= 1.0):
+            raise InputError(f"OpeningConfig.closing_planned_fraction must be in [0, 1], got "
+                             f"{self.closing_planned_fraction!r}")
         low, high = self.grip_width_range_m
         if not 0.0 <= low < high:
-            raise InputError(f"OpeningConfig.grip_width_range_m must be (low, high) with 0 <= low < high")
+            raise InputError("OpeningConfig.grip_width_range_m must be (low, high) with 0 <= low < high")
+
+    @property
+    def planned_rotation_fraction(self) -> tuple[float, float, float]:
+        """How much of the planned rotation the set point commands about TCP (x, y, z); see ``free_rotation``."""
+        return {"none": (1.0, 1.0, 1.0), "bar": (0.0, 1.0, 1.0),
+                "bar_and_closing": (0.0, float(self.closing_planned_fraction), 1.0)}[self.free_rotation]
 
     @property
     def dt_s(self) -> float:

@@ -53,7 +53,7 @@ import numpy as np
 from screwgraph.control.differential_ik import DifferentialIK, pose_error
 from screwgraph.control.estimate_supervisor import EstimateSupervisor
 from screwgraph.control.exploration import Exploration
-from screwgraph.control.grasp_motions import (GraspSequence, follow_about_bar, follow_all_but_approach, grasp_candidates,
+from screwgraph.control.grasp_motions import (GraspSequence, follow_measured_rotation, grasp_candidates,
                                               offset_along_approach)
 from screwgraph.control.opening_config import APPROACH_STIFFNESS_NM_RAD, OPENING_STIFFNESS_NM_RAD, OpeningConfig
 from screwgraph.control.opening_schedule import (
@@ -71,7 +71,7 @@ from screwgraph.robot_interface import RobotInterface
 from screwgraph.screw import JointType, point_velocity
 
 __all__ = ["APPROACH_STIFFNESS_NM_RAD", "FAILURES", "OPENING_STIFFNESS_NM_RAD", "PHASES", "OpeningConfig",
-           "OpeningController", "follow_about_bar", "follow_all_but_approach", "grasp_candidates", "offset_along_approach"]
+           "OpeningController", "follow_measured_rotation", "grasp_candidates", "offset_along_approach"]
 
 PHASES = ("approach", "insert", "close_gripper", "open", "done", "failed")
 FAILURES = ("unreachable", "grasp_failed", "no_motion")
@@ -276,11 +276,10 @@ class OpeningController:
             self._log(t)
 
     def _track(self, t: float, T_target: np.ndarray, T_world_grasp: np.ndarray) -> None:
-        """One IK step towards ``T_target`` (its bar rotation following the measurement, if configured)."""
-        if self.config.free_rotation == "bar":
-            T_target = follow_about_bar(T_target, T_world_grasp)
-        elif self.config.free_rotation == "bar_and_closing":
-            T_target = follow_all_but_approach(T_target, T_world_grasp)
+        """One IK step towards ``T_target`` (its rotation partly following the measurement: ``free_rotation``)."""
+        fraction = self.config.planned_rotation_fraction
+        if fraction != (1.0, 1.0, 1.0):
+            T_target = follow_measured_rotation(T_target, T_world_grasp, fraction)
         self.q_cmd = self.ik.step(self.q_cmd, T_target, self.config.dt_s)
         self._check_tracking(t, T_target)
 

@@ -1,6 +1,6 @@
 """Starting guesses of the twist ``xi``: the stand-in for the paper's vision affordance (Flowbot3D) prior.
 
-Four sources, chosen by name (:data:`PRIOR_KINDS`):
+Four sources drawn here from the truth, chosen by name (:data:`PRIOR_KINDS`), and one from the camera:
 
 * ``none``: no prior. The estimator runs without an affordance factor, and until it has an estimate the
   controller pulls straight back along the handle normal, i.e. it acts on a prismatic guess along
@@ -12,6 +12,10 @@ Four sources, chosen by name (:data:`PRIOR_KINDS`):
   its left or right edge (drawn with ``rng``), about ``HINGE_BEHIND_HANDLE_M`` behind the handle bar.
 * ``noisy``: the truth with its axis direction tilted by ``noise_angle_deg`` about a random direction
   perpendicular to it (drawn with ``rng``); a hinge keeps its point closest to the handle.
+* ``network`` (:data:`CAMERA_PRIOR_KINDS`): the vision prior, from a camera frame, a click and the flow
+  network (:mod:`screwgraph.perception.vision_prior`); a trial makes it
+  (:mod:`screwgraph.experiments.network_prior`), not :func:`make_prior`, which has no camera.
+  :data:`PRIOR_SOURCES` is every source a trial (and the command line) accepts.
 
 Every guess is oriented so that ``+theta`` moves the handle away from the panel or, for a sliding
 guess in the panel's plane, in the true opening direction. The prior's covariance is isotropic with
@@ -29,7 +33,12 @@ from screwgraph.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.screw import JointType, closest_point_on_axis, point_velocity, screw_parameters_from_twist, twist_from_joint
 
+#: The sources :func:`make_prior` draws (from the truth, or none).
 PRIOR_KINDS = ("none", "truth", "wrong", "noisy")
+#: Sources that need a camera frame and a click; made by the trial, not by :func:`make_prior`.
+CAMERA_PRIOR_KINDS = ("network",)
+#: Every source a trial accepts (the choices of ``--prior``).
+PRIOR_SOURCES = PRIOR_KINDS + CAMERA_PRIOR_KINDS
 DEFAULT_PRIOR_SIGMA = 0.05
 #: A side hinge of a cabinet door sits at the back of the panel: 4.5 cm handle standoff + 1.8 cm panel.
 HINGE_BEHIND_HANDLE_M = 0.063
@@ -134,6 +143,10 @@ def make_prior(kind: str, T_world_handle: np.ndarray, truth=None, *, rng: np.ran
         edge_offsets_m: handle to the panel's (left, right) edges, seen from the front (for ``wrong``).
         sigma: standard deviation of the prior's isotropic covariance.
     """
+    if kind in CAMERA_PRIOR_KINDS:
+        raise InputError(f"prior source {kind!r} needs a camera frame and a click, which make_prior does not have; "
+                         "use screwgraph.perception.vision_prior.vision_prior, or run_trial(TrialConfig(prior="
+                         f"{kind!r}))")
     if kind not in PRIOR_KINDS:
         raise InputError(f"unknown prior source {kind!r}; use one of {', '.join(PRIOR_KINDS)}")
     if not (np.isfinite(sigma) and sigma > 0.0):
