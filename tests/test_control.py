@@ -460,3 +460,58 @@ def test_exploration_releases_the_lead_rotation_and_keeps_the_measured_orientati
     np.testing.assert_allclose(T[:3, :3], T_meas[:3, :3], atol=1e-12)
     assert np.linalg.norm(T[:3, 3] - T_meas[:3, 3]) == pytest.approx(OpeningConfig().probe_distance_m)
 
+
+
+class _FakeEstimator:
+    """Says ``before`` until a batch re-solve, then ``after``; positions along a quarter circle of 0.3 m."""
+
+    def __init__(self, before: JointType, after: JointType):
+        self.type, self.after, self.resolves = before, after, 0
+        angles = np.linspace(0.0, np.pi / 3, 30)
+        self.positions = np.column_stack([0.3 * np.sin(angles), 0.3 * (1 - np.cos(angles)), np.zeros(30)])
+
+    def estimate(self, covariance=False):
+        return type("Estimate", (), {"joint_type": self.type})()
+
+    def trajectory(self):
+        return type("Trajectory", (), {"positions_world": self.positions})()
+
+    def solve_batch(self):
+        self.resolves += 1
+        self.type = self.after
+        return self.estimate()
+
+
+def _stopping_controller(estimator, xi_world):
+    from types import SimpleNamespace
+
+    schedule = SimpleNamespace(direction=0)
+    return SimpleNamespace(config=OpeningConfig(), estimator=estimator, xi_world=xi_world, events=[],
+                           estimator_cpu_s=0.0, _verified_stop=False, _schedule=schedule)
+
+
+def test_stopping_on_a_chord_re_solves_once_and_opens_on_when_the_type_changes():
+    chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # a prismatic estimate along x: misses the arc by centimetres
+    estimator = _FakeEstimator(JointType.PRISMATIC, JointType.REVOLUTE)
+    controller = _stopping_controller(estimator, chord)
+    assert OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert estimator.resolves == 1 and controller._schedule.direction == 1
+    assert "prismatic estimate missed the path" in controller.events[-1][1]
+    # Only once per opening.
+    controller._schedule.direction = 0
+    assert not OpeningController._type_changes_on_resolve(controller, 6.0)
+    assert estimator.resolves == 1
+
+
+def test_stopping_keeps_stopping_when_the_re_solve_agrees_or_the_estimate_fits_the_path():
+    chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    agreeing = _FakeEstimator(JointType.PRISMATIC, JointType.PRISMATIC)
+    controller = _stopping_controller(agreeing, chord)
+    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert agreeing.resolves == 1 and controller._schedule.direction == 0
+    # A hinge about z through (0, 0.3, 0) explains the arc exactly: no re-solve at all.
+    hinge = np.r_[0.0, 0.0, 1.0, np.cross([0.0, 0.3, 0.0], [0.0, 0.0, 1.0])]
+    fitting = _FakeEstimator(JointType.REVOLUTE, JointType.PRISMATIC)
+    controller = _stopping_controller(fitting, hinge)
+    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert fitting.resolves == 0

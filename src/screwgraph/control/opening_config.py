@@ -82,10 +82,12 @@ class OpeningConfig:
             short arc can stay chosen while the other model's iSAM2 sits in a poor minimum: a
             prismatic estimate then follows the chord of a door's arc. Measured on a top flap with the
             wrong prior: the revolute model's iSAM2 had put new angles on the wrong branch, its data
-            error was 1e6 per observation, and prismatic stayed chosen to 55 deg; with the cap at 100
-            the last re-solve was at 90 measurements and the flap stopped short, with 200 a third
-            re-solve at 130 measurements typed it revolute and it opened.)
+            error was 1e6 per observation, and prismatic stayed chosen to 55 deg, where the schedule
+            reached ``open_limit_m`` along the chord; the controller then re-solves once more before
+            stopping (see ``OpeningController._type_changes_on_resolve``), which typed it revolute.)
         mismatch_rms_m, mismatch_check_every, max_forced_resolve_measurements: see above.
+        stop_check_rms_m: before stopping at the schedule's limit, an estimate whose path misses the
+            measured one by more than this is re-solved once (``OpeningController._type_changes_on_resolve``).
         explore: when the opening makes no progress along the current guess, probe compliantly for a
             direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
             (``no_motion``). It starts when the grasp has gained less than ``stall_progress_m`` for
@@ -132,7 +134,8 @@ class OpeningConfig:
     resolve_on_mismatch: bool = True
     mismatch_rms_m: float = 0.002
     mismatch_check_every: int = 10
-    max_forced_resolve_measurements: int = 200
+    max_forced_resolve_measurements: int = 100
+    stop_check_rms_m: float = 0.005
     explore: bool = True
     explore_after_s: float = 1.0
     probe_distance_m: float = 0.025
@@ -148,7 +151,7 @@ class OpeningConfig:
                     "gripper_close_time_s", "tcp_speed_m_s", "max_rate_rad_s", "max_lead_m", "open_limit_rad",
                     "open_limit_m", "stall_time_s", "stall_progress_m", "no_motion_m", "tracking_limit_m",
                     "tracking_timeout_s", "history_period_s", "mismatch_rms_m", "mismatch_check_every",
-                    "max_forced_resolve_measurements", "explore_after_s",
+                    "max_forced_resolve_measurements", "stop_check_rms_m", "explore_after_s",
                     "probe_distance_m", "probe_speed_m_s", "probe_success_m")
         for name in positive:
             value = getattr(self, name)

@@ -60,6 +60,7 @@ from screwgraph.control.opening_schedule import (
     OpeningSchedule,
     hinge_lever_m,
     measured_progress,
+    path_residuals_m,
     target_pose,
     twist_joint_type,
 )
@@ -131,6 +132,7 @@ class OpeningController:
         self._supervisor = EstimateSupervisor(config)
         self._schedule: OpeningSchedule | None = None
         self._exploration: Exploration | None = None
+        self._verified_stop = False
         self._phase_t0 = robot.time_s()
         robot.set_stiffness(np.asarray(config.approach_stiffness_nm_rad))
         robot.set_gripper(False)
@@ -267,7 +269,8 @@ class OpeningController:
         if self._exploration is not None or self.finished:
             return
         if self._schedule.finished:
-            self._enter("done")
+            if not self._type_changes_on_resolve(t):
+                self._enter("done")
             return
         self.theta_target = self._schedule.step(theta_measured, dt)
         T_target = target_pose(xi, self.theta_target, self.T_world_grasp0)
@@ -312,6 +315,38 @@ class OpeningController:
             self._schedule.direction = 0
 
     # --- exploration ------------------------------------------------------------------------------
+
+    def _type_changes_on_resolve(self, t: float) -> bool:
+        """Before stopping at the schedule's limit, check once that the estimate explains the path.
+
+        A prismatic estimate of a door's arc runs its schedule to ``open_limit_m`` along the chord and
+        stops short of the opening (measured: a right door at 59 deg of 60 with its revolute iSAM2 in a
+        poor minimum, a top flap at 55 deg). If the measured path misses the estimate by more than
+        ``stop_check_rms_m``, the estimator re-solves in batch; when that changes the joint type, the
+        opening goes on under the new estimate (from the measured progress) instead of stopping. (The
+        threshold is well above ``mismatch_rms_m``: a chord misses a door's arc by centimetres, while a
+        re-solve of a revolute estimate that missed by 2.3 mm once returned prismatic, measured on a
+        right door with the wrong prior.)
+        """
+        if self._verified_stop or not self.config.resolve_on_mismatch:
+            return False
+        self._verified_stop = True
+        before = self.estimator.estimate(covariance=False)
+        if before is None or before.joint_type is JointType.RIGID:
+            return False
+        positions = self.estimator.trajectory().positions_world
+        rms = float(np.sqrt(np.mean(path_residuals_m(self.xi_world, positions[0], positions) ** 2)))
+        if rms <= self.config.stop_check_rms_m:
+            return False
+        start = time.process_time()
+        after = self.estimator.solve_batch()
+        self.estimator_cpu_s += time.process_time() - start
+        if after.joint_type is before.joint_type:
+            return False
+        self.events.append((t, f"re-solve before stopping: the {before.joint_type.value} estimate missed the path "
+                               f"by {1000 * rms:.1f} mm RMS; {after.joint_type.value} now, opening on"))
+        self._schedule.direction = 1
+        return True
 
     def _start_exploring(self, t: float, T_world_grasp: np.ndarray, stalled_s: float) -> None:
         """Release the pull and start probing (see the module docstring and ``probe_directions``)."""
