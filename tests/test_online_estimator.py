@@ -297,31 +297,3 @@ def test_slip_does_not_flip_converged_type(seed, max_resolve):
     final = est.estimate()
     assert final.joint_type is JointType.REVOLUTE
     assert _similarity(final.twist_world, truth) > 0.99
-
-
-@pytest.mark.slow
-def test_a_revolute_model_left_in_a_poor_minimum_is_refitted_and_chosen_again():
-    """The revolute model nests the prismatic one, so a revolute fit far worse than it is repaired."""
-    from screwgraph.estimator import fit_joint_model
-
-    rng = np.random.default_rng(3)
-    truth = sample_door(rng)
-    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=10))
-    for theta in np.linspace(0.0, np.deg2rad(40.0), 400):
-        est.add_pose(noisy_pose(truth.grasp_pose(theta), NOISY, rng))
-    assert est.estimate(covariance=False).joint_type is JointType.REVOLUTE
-    # Put the revolute model into a poor minimum: a hinge perpendicular to the true one.
-    xi = np.asarray(truth.twist_world)
-    perpendicular = np.cross(xi[:3], [1.0, 0.0, 0.0])
-    bad = fit_joint_model("revolute", est.trajectory(), est.config.estimator, None,
-                          [np.r_[perpendicular / np.linalg.norm(perpendicular), 0.0, 0.0, 0.0]])
-    est._states["revolute"].reset(bad)
-    prismatic_error = est._states["prismatic"].fit_now().data_error
-    assert bad.data_error > 100 * prismatic_error  # the premise: far worse than the nested model
-    repairs = est.revolute_repairs
-    for theta in np.linspace(np.deg2rad(40.0), np.deg2rad(70.0), 300)[1:]:
-        est.add_pose(noisy_pose(truth.grasp_pose(theta), NOISY, rng))
-    assert est.revolute_repairs > repairs
-    final = est.estimate(covariance=False)
-    assert final.joint_type is JointType.REVOLUTE
-    assert tangent_similarity(final.twist_world, truth.grasp_position, truth.grasp_velocity, np.deg2rad(70.0)) > 0.99

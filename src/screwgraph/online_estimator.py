@@ -75,9 +75,6 @@ class OnlineConfig:
 
 #: Extra iSAM2 iterations after a model catches up with several pending measurements at once.
 CATCH_UP_ITERATIONS = 2
-#: A revolute fit with more than this times the prismatic fit's data error (plus one per observation)
-#: is refitted: see ``OnlineArticulationEstimator._revolute_in_poor_minimum``.
-REVOLUTE_REPAIR_RATIO = 2.0
 
 
 class _ModelState:
@@ -209,9 +206,6 @@ class OnlineArticulationEstimator:
         self._since_selection = 0
         self._stale = False
         self._chosen = "rigid"
-        self._last_repair_n = 0
-        #: Batch refits of a revolute model found in a poor minimum (see ``_revolute_in_poor_minimum``).
-        self.revolute_repairs = 0
         #: Wall-clock seconds of each graph update (selected measurements only), for benchmarks.
         self.update_times_s: list[float] = []
         self.batch_resolves = 0
@@ -310,7 +304,7 @@ class OnlineArticulationEstimator:
                 if state.latest is not None:
                     own += [state.fit.twist_world, _current_twist_world(state)]
             state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, own, k))
-        self._last_resolve_n = self._last_repair_n = len(trajectory)
+        self._last_resolve_n = len(trajectory)
         self.batch_resolves += 1
         self._select()
         return self._estimate
@@ -326,9 +320,6 @@ class OnlineArticulationEstimator:
         trajectory = self.trajectory()
         rigid = fit_rigid(trajectory, self.config.estimator)
         fits = {"rigid": rigid, **{m: s.fit_now() for m, s in (self._ml_states or self._states).items()}}
-        if self._revolute_in_poor_minimum(fits):
-            self._refit_revolute(trajectory)
-            fits["revolute"] = (self._ml_states or self._states)["revolute"].fit_now()
         report = fits if not self._ml_states else {
             "rigid": rigid, **{m: s.fit_now(with_error=False) for m, s in self._states.items()}}
         self._estimate = estimate_from_fits(fits, self._first_position, self.config.estimator.type_rule, self.type_prior,
@@ -338,38 +329,6 @@ class OnlineArticulationEstimator:
         self._chosen = self._estimate.joint_type.value
         self._since_selection = 0
         self._stale = False
-
-    def _revolute_in_poor_minimum(self, fits: dict[str, ModelFit]) -> bool:
-        """Whether the revolute fit explains the data much worse than the prismatic one.
-
-        A hinge far away moves its grasp point along a line, so the revolute model nests the prismatic
-        one: at its optimum its error is at most the prismatic error, plus a little for the curvature
-        of a finite radius. Much worse means its iSAM2 sits in a poor minimum. Measured in the closed
-        loop: while prismatic was chosen on a door's first centimetres, the revolute model caught up
-        in bursts with angles projected from its stale twist, landed new angles on the wrong branch,
-        and its error reached 50 to 1e6 times the data's; prismatic then stayed chosen through a 59 deg
-        arc. Checked at each selection, acted on at most each time the graph has grown by
-        ``resolve_growth`` (a refit that does not help is not repeated at once).
-        """
-        rev, pri = fits.get("revolute"), fits.get("prismatic")
-        if rev is None or pri is None or not (np.isfinite(rev.data_error) and np.isfinite(pri.data_error)):
-            return False
-        if self.n_measurements < self.config.resolve_growth * self._last_repair_n:
-            return False
-        return rev.data_error > REVOLUTE_REPAIR_RATIO * pri.data_error + rev.n_obs
-
-    def _refit_revolute(self, trajectory: Trajectory) -> None:
-        """Re-solve the revolute model (and its prior-free twin) in batch from every start."""
-        self._last_repair_n = self.n_measurements
-        self.revolute_repairs += 1
-        starts = candidate_twists_world(trajectory) + [s.fit.twist_world for s in self._all_states() if s.fit]
-        k = self.config.resolve_starts
-        if self._ml_states:
-            twin = self._ml_states["revolute"]
-            twin.reset(fit_joint_model("revolute", trajectory, self.config.estimator, None, starts, k))
-            starts = [twin.fit.twist_world, *starts]
-        self._states["revolute"].reset(fit_joint_model("revolute", trajectory, self.config.estimator, self.prior,
-                                                       starts, k))
 
     def _refresh_estimate(self) -> None:
         """The chosen model's latest twist, without re-running model selection."""
