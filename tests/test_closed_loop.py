@@ -68,6 +68,7 @@ def test_a_slider_the_guess_cannot_move_opens_after_compliant_exploration(front,
     assert len(explored) == 2, result.events
     assert "no progress along the" in explored[0][1] and "followed direction" in explored[1][1]
     assert explored[1][0] - explored[0][0] < 4.0  # bounded: the release and at most two strokes here
+    assert result.explorations == 1 and 0.0 < result.exploration_time_s <= explored[1][0] - explored[0][0] + 1e-9
     assert result.success, (result.failure, result.opened, result.events)
     assert result.limit_violations == 0 and result.velocity_violations == 0
     assert result.joint_type_est == "prismatic" and result.tangent_similarity > 0.99
@@ -80,6 +81,7 @@ def test_without_exploration_a_slider_pulled_out_of_its_plane_does_not_move():
                                    controller=OpeningConfig(explore=False)))
     assert result.failure == "no_motion" and result.opened < 0.005
     assert not any(e.startswith("explore") for _, e in result.events)
+    assert result.explorations == 0 and result.exploration_time_s == 0.0
 
 
 def test_trial_config_rejects_an_unknown_front_listing_the_valid_names():

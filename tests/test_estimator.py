@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from screwgraph.affordance_factor import TwistPrior
-from screwgraph.errors import EstimationError, InputError
+from screwgraph.errors import InputError
 from screwgraph.estimator import EstimatorConfig, estimate_articulation, fit_joint_model, fit_rigid
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import MeasurementNoise, noise_profile

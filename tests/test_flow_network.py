@@ -189,3 +189,34 @@ def test_committed_weights_predict_the_flow_of_unseen_cabinets():
     assert evaluation.cosine_mean > COMMITTED_MIN_COSINE, evaluation.line()
     points_cam = np.random.default_rng(0).uniform([-0.2, -0.2, 1.0], [0.2, 0.2, 1.02], (700, 3))
     assert predict_flow(points_cam).shape == (700, 3)  # the module-level wrapper loads the same weights
+
+
+@needs_torch
+def test_predict_flow_batch_equals_one_cloud_at_a_time():
+    from screwgraph.perception.flow_network import NETWORK_POINTS, FlowNetwork
+
+    network = FlowNetwork().eval()
+    rng = np.random.default_rng(3)
+    clouds = [rng.uniform([-0.2, -0.2, 1.0], [0.2, 0.2, 1.02], (300, 3)) + rng.normal(0, 0.3, 3) for _ in range(3)]
+    batch = network.predict_flow_batch(clouds)
+    for cloud, flow in zip(clouds, batch):
+        np.testing.assert_allclose(flow, network.predict_flow(cloud), atol=1e-5)
+    assert network.predict_flow_batch([]) == []
+    with pytest.raises(InputError, match="one size"):
+        network.predict_flow_batch([clouds[0], clouds[1][:200]])
+    with pytest.raises(InputError, match="one size"):
+        network.predict_flow_batch([rng.normal(size=(NETWORK_POINTS + 1, 3))])
+
+
+@needs_torch
+def test_farthest_point_sampling_in_numpy_picks_the_same_points_as_torch():
+    import torch
+
+    from screwgraph.perception.flow_network import _farthest_point_sampling_torch, farthest_point_sampling
+
+    rng = np.random.default_rng(4)
+    for shape, m in (((1, 512, 3), 128), ((3, 128, 3), 32), ((2, 40, 3), 16)):
+        xyz = torch.as_tensor(rng.normal(size=shape), dtype=torch.float32)
+        assert torch.equal(farthest_point_sampling(xyz, m), _farthest_point_sampling_torch(xyz, m))
+    small = torch.zeros(1, 10, 3)
+    assert torch.equal(farthest_point_sampling(small, 16), torch.arange(10)[None])

@@ -54,6 +54,25 @@ def test_summary_counts_successes_failures_and_wrong_priors():
     assert "| left | 1/2 |" in table and "unreachable 1" in table
 
 
+def test_network_priors_are_counted_wrong_only_when_measured_wrong_and_vision_failures_apart():
+    def record(kind, success, prior_wrong, vision_failure=None):
+        return {"kind": kind, "success": success, "failure": None if success else "stopped_short",
+                "prior_wrong": prior_wrong, "joint_type_est": "revolute", "joint_type_true": "revolute",
+                "tangent_similarity": 1.0, "limit_violations": 0, "velocity_violations": 0, "sim_time_s": 10.0,
+                "wall_time_s": 3.0, "vision": {"failure": vision_failure}}
+
+    records = [record("slider", True, True), record("slider", False, True), record("left", True, False),
+               record("left", True, False, "no valid depth at the click")]
+    s = summarise(records)
+    assert (s["successes"], s["prior_wrong"], s["success_despite_wrong_prior"]) == (3, 2, 1)
+    assert s["by_kind"]["left"]["vision_failed"] == 1 and s["by_kind"]["slider"]["vision_failed"] == 0
+    table = markdown_table({"prior": "network", "trials": 4, "seed": 0, "summary": s})
+    assert "| vision failed |" in table and "| slider | 1/2 | 2 | 1 |" in table
+    assert "3/4 successes; in 1 of them the starting guess was of the wrong type (wrong in 2 of the 4 trials" in table
+    assert "vision step failed, so no prior, in 1" in table
+    assert "vision failed" not in markdown_table({"prior": "wrong", "trials": 4, "seed": 0, "summary": s})
+
+
 @pytest.mark.parametrize("argv,message", [
     (["--trials", "0"], "--trials must be at least 1"),
     (["--kinds", "left,window"], "unknown front kind"),

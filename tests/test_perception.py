@@ -185,6 +185,48 @@ def test_geometric_mask_survives_noisy_depth():
         assert score >= 0.85, (name, score)
 
 
+def _whole_image_roi(frame, *args):
+    h, w = frame.depth_m.shape
+    return 0, h, 0, w
+
+
+@pytest.mark.parametrize("roi", ["scanned", "tiny"])
+def test_mask_in_a_region_of_interest_is_the_whole_images_mask(default_view, six_view, monkeypatch, roi):
+    """The geometric mask works on a crop around the click (that is what makes it fast); the crop must
+    not change the mask: the same as with the whole image, whether the crop comes from the row and column
+    scans (one pass, a fraction of the image) or starts as the seed window and has to grow."""
+    from screwgraph.perception import click_segmentation
+
+    cases = [(default_view, name) for name in DEFAULT_SCENE.front_names()]
+    cases += [(six_view, f"f_{kind}") for kind in sum(SIX_KINDS, ())]
+    reference = {}
+    with monkeypatch.context() as patch:
+        patch.setattr(click_segmentation, "_initial_roi", _whole_image_roi)
+        for (model, data, frame), name in cases:
+            reference[name] = segment_click(frame, *handle_pixel(data, frame, name)).mask
+    if roi == "tiny":
+        monkeypatch.setattr(click_segmentation, "_initial_roi",
+                            lambda frame, plane, tol, click, window, guard, cfg:
+                            (window[0].start, window[0].stop, window[1].start, window[1].stop))
+    crops = []
+    original_crop = click_segmentation._Crop
+
+    class RecordingCrop(original_crop):
+        def __init__(self, frame, box):
+            crops.append(box)
+            super().__init__(frame, box)
+
+    monkeypatch.setattr(click_segmentation, "_Crop", RecordingCrop)
+    for (model, data, frame), name in cases:
+        crops.clear()
+        mask = segment_click(frame, *handle_pixel(data, frame, name)).mask
+        assert np.array_equal(mask, reference[name]), (name, roi)
+        v0, v1, u0, u1 = crops[-1]
+        assert (v1 - v0) * (u1 - u0) < 0.6 * mask.size, (name, crops[-1])  # the crop is not the whole image
+        if roi == "tiny":
+            assert len(crops) >= 3, name  # the seed window, a tiny crop, at least one regrown one
+
+
 def test_bad_clicks_raise_perception_errors_that_say_what_was_wrong(default_view):
     model, data, frame = default_view
     h, w = frame.depth_m.shape
@@ -282,23 +324,25 @@ def test_prior_from_ground_truth_flow_has_the_right_type_and_axis(six_view, kind
     assert isinstance(prior, TwistPrior) and prior.joint_type is truth.joint_type
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("kind", sum(SIX_KINDS, ()))
-def test_linear_prior_tolerates_20_deg_of_flow_noise(six_view, kind):
+def test_prior_tolerates_20_deg_of_flow_noise(six_view, kind, method):
     """200 points (a network's subsample), each flow vector turned by 20 deg: the type stays right and the
-    axis within 8 deg (over 20 draws per kind the worst was 5 deg; the median 1-2 deg)."""
+    axis within 8 deg (linear: over 20 draws per kind the worst was 5 deg; the median 1-2 deg)."""
     model, data, frame = six_view
     flow, grasp, truth = front_problem(model, data, frame, f"f_{kind}")
     rng = np.random.default_rng(11)
     pick = rng.choice(len(flow.points_cam), 200, replace=False)
     noisy = rotate_randomly(flow.flow_cam[pick], 20.0, rng)
-    fit = prior_from_flow(flow.points_cam[pick], noisy, frame.T_world_cam, grasp)
+    fit = prior_from_flow(flow.points_cam[pick], noisy, frame.T_world_cam, grasp, method=method)
     error_deg, _ = fit_errors(fit, truth)
-    print(f"{kind}: 20 deg noise, 200 points: axis error {error_deg:.2f} deg")
+    print(f"{kind} {method}: 20 deg noise, 200 points: axis error {error_deg:.2f} deg")
     assert fit.joint_type is truth.joint_type
     assert error_deg < 8.0
 
 
-def test_covariance_is_symmetric_positive_definite_and_shrinks_with_more_points(six_view):
+@pytest.mark.parametrize("method", METHODS)
+def test_covariance_is_symmetric_positive_definite_and_shrinks_with_more_points(six_view, method):
     model, data, frame = six_view
     flow, grasp, _ = front_problem(model, data, frame, "f_left")
     rng = np.random.default_rng(5)
@@ -306,7 +350,7 @@ def test_covariance_is_symmetric_positive_definite_and_shrinks_with_more_points(
     for n in (100, 1000, 8000):
         pick = rng.choice(len(flow.points_cam), n, replace=False)
         fit = prior_from_flow(flow.points_cam[pick], rotate_randomly(flow.flow_cam[pick], 20.0, rng),
-                              frame.T_world_cam, grasp)
+                              frame.T_world_cam, grasp, method=method)
         for cov in (fit.covariance_world, fit.covariance_cam):
             assert np.allclose(cov, cov.T, atol=1e-12) and np.linalg.eigvalsh(cov).min() > 0
         assert np.linalg.eigvalsh(fit.covariance_world).min() >= 0.99 * AffordanceFitConfig().sigma_floor**2
@@ -315,7 +359,8 @@ def test_covariance_is_symmetric_positive_definite_and_shrinks_with_more_points(
 
 
 def test_covariance_matches_the_spread_of_repeated_fits(six_view):
-    """The predicted std of the hinge direction is within a factor 1.6 of the spread over 30 noisy draws."""
+    """The linear fit's predicted std of the hinge direction is within a factor 1.6 of the spread over 30
+    noisy draws."""
     model, data, frame = six_view
     flow, grasp, _ = front_problem(model, data, frame, "f_right")
     rng = np.random.default_rng(8)
@@ -324,7 +369,7 @@ def test_covariance_matches_the_spread_of_repeated_fits(six_view):
     for _ in range(30):
         pick = rng.choice(len(flow.points_cam), 300, replace=False)
         fit = prior_from_flow(flow.points_cam[pick], rotate_randomly(flow.flow_cam[pick], 20.0, rng),
-                              frame.T_world_cam, grasp, config=config)
+                              frame.T_world_cam, grasp, method="linear", config=config)
         omegas.append(fit.twist_cam[:3])
         predicted.append(np.trace(fit.covariance_cam[:3, :3]))
     spread = math.sqrt(np.sum(np.var(omegas, axis=0)))
@@ -332,7 +377,8 @@ def test_covariance_matches_the_spread_of_repeated_fits(six_view):
 
 
 def test_click_to_prior_on_the_default_cabinet(default_view):
-    """The whole geometric chain: click the handle, mask the front, fit its (true) flow; axis < 2 deg."""
+    """The whole geometric chain: click the handle, mask the front, fit its (true) flow with the default
+    method; axis < 2 deg."""
     model, data, frame = default_view
     for name in DEFAULT_SCENE.front_names():
         part = segment_click(frame, *handle_pixel(data, frame, name))

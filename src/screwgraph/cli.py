@@ -1,14 +1,18 @@
 """The ``screwgraph`` command line.
 
 Usage:
+    screwgraph demo [--front NAME] [--click u,v] [--out results/demo] [--video PATH.gif]   # the whole system once
     screwgraph estimate                       # the bundled example door trajectory
     screwgraph estimate FILE [--json]         # CSV (t,x,y,z,qx,qy,qz,qw) or 'x y z [qx qy qz qw]' rows
     screwgraph open [--scene FILE | --object FILE.xml --handle-site NAME [--joint NAME] [--object-pose x,y,z,yaw]]
-                    [--door N] [--prior none|truth|wrong|noisy] [--seed S] [--json] [--video PATH.gif]
+                    [--door N] [--prior none|truth|wrong|noisy|network] [--click u,v] [--seed S] [--json]
+                    [--video PATH.gif]
     screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
     screwgraph experiment full-system [--trials 20] [--prior wrong] [--placement side|facing] [--out DIR]
     screwgraph bench estimator [--out results/bench-estimator.json]
     screwgraph bench sim [--out results/bench-sim.json]
+    screwgraph experiment vision [--views 50] [--seed 20000] [--mask geometric|oracle] [--out results/vision]
+    screwgraph bench vision [--repeats 20] [--subsets N] [--out results/bench-vision.json]
 
 Errors in the input (a bad file, a bad option) print one line on stderr and exit with code 2.
 """
@@ -56,8 +60,10 @@ def _experiment_parser(sub) -> None:
     hg.add_argument("--real-dir", default=None, help="folder of the real recordings (default ../shared/data/real)")
     fs = which.add_parser("full-system", help="the robot opens look-alike fronts from a starting guess (paper Sec. V-C)")
     fs.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
-    fs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="wrong",
-                    help="starting guess of the joint (default wrong)")
+    from screwgraph.control.prior_source import PRIOR_SOURCES
+
+    fs.add_argument("--prior", choices=PRIOR_SOURCES, default="wrong",
+                    help="starting guess of the joint (default wrong; network: the vision prior from the camera)")
     fs.add_argument("--kinds", default="left,right,drawer,top,bottom,slider",
                     help="front kinds the trials cycle through (comma-separated)")
     fs.add_argument("--placement", choices=("side", "facing"), default="side",
@@ -65,6 +71,17 @@ def _experiment_parser(sub) -> None:
                          "0.2-0.27 m to the side; facing: the robot stands in front of the target front")
     fs.add_argument("--seed", type=int, default=0)
     fs.add_argument("--out", default="results/full-system", help="folder for JSON and Markdown")
+    vi = which.add_parser("vision", help="the vision prior (mask, flow network, fit) on unseen procedural cabinets")
+    vi.add_argument("--views", type=int, default=50, help="views per front kind (default 50)")
+    vi.add_argument("--seed", type=int, default=20000,
+                    help="cabinet stream (default 20000, the flow network's unseen-cabinet stream)")
+    vi.add_argument("--mask", choices=("geometric", "oracle"), default="geometric",
+                    help="segmentation of the clicked front (default geometric; oracle: the simulator's)")
+    vi.add_argument("--visible-deg", type=float, default=10.0,
+                    help="a hinged front open at least this much shows its joint (default 10)")
+    vi.add_argument("--visible-cm", type=float, default=5.0,
+                    help="a sliding front open at least this much shows its joint (default 5)")
+    vi.add_argument("--out", default="results/vision", help="folder for JSON, Markdown and PNG")
 
 
 def _bench_parser(sub) -> None:
@@ -78,14 +95,20 @@ def _bench_parser(sub) -> None:
     bs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="none")
     bs.add_argument("--seed", type=int, default=0)
     bs.add_argument("--out", default="results/bench-sim.json")
+    bv = which.add_parser("vision", help="time per click of mask, flow network and fit on one core")
+    bv.add_argument("--repeats", type=int, default=20, help="timed runs per front (default 20)")
+    bv.add_argument("--subsets", type=int, default=None,
+                    help="point subsets the network runs on (default: the vision prior's default)")
+    bv.add_argument("--out", default="results/bench-vision.json")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="screwgraph", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _estimate_parser(sub)
-    from screwgraph.experiments import open_command
+    from screwgraph.experiments import demo, open_command
 
+    demo.add_parser(sub)
     open_command.add_parser(sub)
     _experiment_parser(sub)
     _bench_parser(sub)
@@ -159,18 +182,25 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "estimate":
             return run_estimate(args)
+        if args.command == "demo":
+            from screwgraph.experiments.demo import run_from_args
+            return run_from_args(args)
         if args.command == "open":
             from screwgraph.experiments.open_command import run_from_args
             return run_from_args(args)
         if args.command == "experiment":
             if args.experiment == "full-system":
                 from screwgraph.experiments.full_system import run_from_args
+            elif args.experiment == "vision":
+                from screwgraph.experiments.vision_experiment import run_from_args
             else:
                 from screwgraph.experiments.hand_guiding import run_from_args
             return run_from_args(args)
         if args.command == "bench":
             if args.bench == "sim":
                 from screwgraph.bench_sim import run_from_args as bench
+            elif args.bench == "vision":
+                from screwgraph.bench_vision import run_from_args as bench
             else:
                 from screwgraph.bench_estimator import run_from_args as bench
             return bench(args)

@@ -26,7 +26,6 @@ from screwgraph.errors import EstimationError, InputError
 from screwgraph.initial_guess import (
     candidate_twists_world,
     cast_to_model,
-    orient_thetas,
     project_thetas,
     reference_pose_guess,
 )

@@ -6,9 +6,12 @@ Usage:
 Each trial builds a seeded cabinet of four look-alike fronts (random sizes, placement within a few
 centimetres and degrees of the default) and opens one of them; the target kind cycles through
 ``--kinds`` so that every kind gets the same number of trials. The starting guess comes from
-``--prior`` (``none``, ``wrong``, ``truth``, ``noisy``; the vision issue adds ``network``). The table
-counts successes per kind, failures by cause, how often the starting guess was wrong, and how often
-the robot succeeded although it was. Writes ``results.json`` and ``results.md`` into ``--out``.
+``--prior`` (``none``, ``wrong``, ``truth``, ``noisy``, or ``network``: the vision prior from the camera
+and a simulated click on the target's handle). The table counts successes per kind, failures by cause,
+how often the starting guess was of the wrong type, and how often the robot succeeded although it was.
+``wrong`` is wrong by construction; a ``network`` prior's type is compared with the truth (measured),
+and when the vision step fails the trial runs without a prior (counted as ``vision failed``, not as
+wrong). Writes ``results.json`` and ``results.md`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -29,16 +32,14 @@ from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 DEFAULT_KINDS = ("left", "right", "drawer", "top", "bottom", "slider")
 
 #: Placement of the trial cabinets relative to the default scene's (0.8 m in front of the base).
-#: Measured with the wrong prior, 24 trials: 3-4 of 20 doors and drawers fail as 'unreachable' (a
-#: front 0.2-0.27 m to the side pulls the arm out of its workspace) whether the cabinet stands at
-#: 0.8 m or 5 cm closer; see docs/simulation.md.
+#: Measured over 2 x 24 trials per prior (wrong, none): 39/40 doors and drawers open; the failure is a
+#: top flap 0.27 m to the side whose rising handle leaves the workspace at 57 deg; see docs/simulation.md.
 X_SHIFT_M, X_JITTER_M, Y_JITTER_M, YAW_JITTER_DEG = 0.0, 0.04, 0.05, 8.0
-PRIORS = ("none", "wrong", "truth", "noisy")
 
 
-#: ``side`` is the default: measured with the wrong prior over 24 trials, hinged doors and drawers open
-#: 16/20 with it and 12/20 with ``facing`` (a handle straight in front of the base at 0.75 m is harder to
-#: approach and follow for this arm than one 0.2 m to the side).
+#: ``side`` is the default: measured with the wrong prior over 24 trials before the grasp-planning fix,
+#: hinged doors and drawers opened 16/20 with it and 12/20 with ``facing`` (most ``facing`` failures
+#: were grasps reported unreachable before the approach, which that fix addressed; not re-measured).
 PLACEMENTS = ("side", "facing")
 
 
@@ -122,6 +123,7 @@ def summarise(records: list[dict]) -> dict:
             "successes": sum(r["success"] for r in rs),
             "prior_wrong": sum(bool(r.get("prior_wrong")) for r in rs),
             "success_despite_wrong_prior": sum(r["success"] and bool(r.get("prior_wrong")) for r in rs),
+            "vision_failed": sum(bool(r.get("vision") and r["vision"].get("failure")) for r in rs),
             "failures": dict(Counter(r.get("failure") or "unknown" for r in rs if not r["success"])),
             "type_correct": sum(r["joint_type_est"] == r["joint_type_true"] for r in rs),
             "mean_tangent_similarity": _mean([r["tangent_similarity"] for r in rs]),
@@ -131,6 +133,9 @@ def summarise(records: list[dict]) -> dict:
     hinged_or_drawer = [r for r in records if r["kind"] != "slider"]
     return {
         "by_kind": by_kind,
+        "successes": sum(r["success"] for r in records),
+        "prior_wrong": sum(bool(r.get("prior_wrong")) for r in records),
+        "success_despite_wrong_prior": sum(r["success"] and bool(r.get("prior_wrong")) for r in records),
         "success_rate_doors_and_drawers": (sum(r["success"] for r in hinged_or_drawer) / len(hinged_or_drawer)
                                            if hinged_or_drawer else None),
         "sim_time_s": float(sum(r["sim_time_s"] for r in records)),
@@ -145,19 +150,28 @@ def _mean(values) -> float | None:
 
 def markdown_table(results: dict) -> str:
     s = results["summary"]
+    network = results["prior"] == "network"
     lines = [f"# Full-system experiment (prior: {results['prior']}, {results['trials']} trials, seed {results['seed']}, "
              f"placement: {results.get('placement', 'side')})",
              "",
-             "| kind | successes | prior wrong | success with wrong prior | type right | mean TS | failures |",
-             "|---|---|---|---|---|---|---|"]
+             "| kind | successes | prior wrong | success with wrong prior | type right | mean TS | failures |"
+             + (" vision failed |" if network else ""),
+             "|---|---|---|---|---|---|---|" + ("---|" if network else "")]
     for kind, k in s["by_kind"].items():
         failures = ", ".join(f"{c} {n}" for c, n in k["failures"].items()) or "-"
         ts = k["mean_tangent_similarity"]
         lines.append(f"| {kind} | {k['successes']}/{k['trials']} | {k['prior_wrong']} | "
                      f"{k['success_despite_wrong_prior']} | {k['type_correct']}/{k['trials']} | "
-                     f"{'-' if ts is None or not np.isfinite(ts) else f'{ts:.3f}'} | {failures} |")
+                     f"{'-' if ts is None or not np.isfinite(ts) else f'{ts:.3f}'} | {failures} |"
+                     + (f" {k['vision_failed']} |" if network else ""))
     rate = s["success_rate_doors_and_drawers"]
-    lines += ["", f"Hinged doors and drawers: {'-' if rate is None else f'{100 * rate:.0f} %'} success. "
+    n = sum(k["trials"] for k in s["by_kind"].values())
+    failed = sum(k["vision_failed"] for k in s["by_kind"].values())
+    lines += ["", f"{s['successes']}/{n} successes; in {s['success_despite_wrong_prior']} of them the starting "
+              f"guess was of the wrong type (wrong in {s['prior_wrong']} of the {n} trials"
+              + (f"; measured against the truth; the vision step failed, so no prior, in {failed})." if network
+                 else ")."),
+              "", f"Hinged doors and drawers: {'-' if rate is None else f'{100 * rate:.0f} %'} success. "
               f"Limit violations: {sum(k['limit_violations'] for k in s['by_kind'].values())}, velocity violations: "
               f"{sum(k['velocity_violations'] for k in s['by_kind'].values())}. "
               f"Simulated {s['sim_time_s']:.0f} s in {s['wall_time_s']:.0f} s of wall time."]

@@ -27,7 +27,6 @@ from screwgraph import baselines, metrics
 from screwgraph.errors import ScrewgraphError
 from screwgraph.estimator import EstimatorConfig, estimate_articulation
 from screwgraph.noise_profile import NOISE_PROFILES, MeasurementNoise
-from screwgraph.screw import JointType
 from screwgraph.synthetic import JointTruth, measure, sample_door, sample_drawer
 from screwgraph.trajectory import Trajectory
 

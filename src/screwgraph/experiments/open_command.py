@@ -3,6 +3,8 @@
 Usage:
     screwgraph open                                  # first front of the built-in scene, no prior
     screwgraph open --door 2 --prior wrong --json    # third front, from a wrong starting guess
+    screwgraph open --door 3 --prior network         # the vision prior: camera, click on the handle, flow network
+    screwgraph open --prior network --click 300,310  # ... clicking that pixel (u = column, v = row)
     screwgraph open --scene examples/scene_default.toml --door front_d --video results/open.gif
     screwgraph open --object examples/objects/door.xml --handle-site handle --joint hinge
     screwgraph open --object examples/objects/drawer.xml --handle-site pull --object-pose 0.815,0,0.1,180
@@ -36,8 +38,12 @@ def add_parser(sub) -> None:
     p.add_argument("--joint", default=None, help="with --object: the joint, used only to score the result")
     p.add_argument("--object-pose", default=None, help="with --object: x,y,z,yaw_deg of the object in the world")
     p.add_argument("--door", default="0", help="which front: index (0-based) or name (default 0)")
-    p.add_argument("--prior", choices=("none", "truth", "wrong", "noisy"), default="none",
-                   help="starting guess of the joint (default none)")
+    from screwgraph.control.prior_source import PRIOR_SOURCES
+
+    p.add_argument("--prior", choices=PRIOR_SOURCES, default="none",
+                   help="starting guess of the joint (default none; network: the vision prior from the camera)")
+    p.add_argument("--click", default=None, metavar="U,V",
+                   help="with --prior network: the pixel clicked on the camera image (default: the handle)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")
@@ -67,6 +73,19 @@ def parse_object_pose(text: str) -> tuple[tuple[float, float, float], float]:
     return (values[0], values[1], values[2]), values[3]
 
 
+def parse_click(text: str | None) -> tuple[float, float] | None:
+    """``--click u,v``: a pixel (column, row) of the camera image, or None without the flag."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 2 or not np.all(np.isfinite(values)):
+        raise InputError(f"--click must be two numbers u,v (the pixel's column and row); got {text!r}")
+    return values[0], values[1]
+
+
 def trial_config_from_args(args):
     from screwgraph.experiments.open_trial import TrialConfig
     from screwgraph.world.scene import DEFAULT_SCENE
@@ -77,17 +96,18 @@ def trial_config_from_args(args):
             if getattr(args, flag) is not None:
                 raise InputError(f"--{flag.replace('_', '-')} needs --object FILE")
         scene = DEFAULT_SCENE if args.scene is None else load_scene(args.scene)
-        return TrialConfig(scene=scene, front=_front_name(scene, args.door), prior=args.prior, seed=args.seed)
+        return TrialConfig(scene=scene, front=_front_name(scene, args.door), prior=args.prior,
+                           click_uv=parse_click(args.click), seed=args.seed)
     if args.handle_site is None:
         raise InputError("--object needs --handle-site NAME (the site of the handle to grasp)")
     pose = None if args.object_pose is None else parse_object_pose(args.object_pose)
     return TrialConfig(object_file=args.object, handle_site=args.handle_site, object_joint=args.joint,
-                       object_pose=pose, prior=args.prior, seed=args.seed)
+                       object_pose=pose, prior=args.prior, click_uv=parse_click(args.click), seed=args.seed)
 
 
 def unreachable_message(result) -> str:
     """What to say when the arm could not reach the handle: where it is, and what to change."""
-    from screwgraph.world.sim_world import PLACEMENT_HEIGHT_RANGE_M, PLACEMENT_REACH_M
+    from screwgraph.world.object_placement import PLACEMENT_HEIGHT_RANGE_M, PLACEMENT_REACH_M
 
     x, y, z = result.handle_position_world_m
     where = (f"the arm cannot reach the handle of {result.front!r} at ({x:.2f}, {y:.2f}, {z:.2f}) m "
@@ -102,9 +122,23 @@ def unreachable_message(result) -> str:
     return f"{where}; move the cabinet closer in the scene file (docs/scenes.md)"
 
 
+def write_estimate_plot(result, path) -> Path:
+    """The estimate-over-time PNG of a trial (type probabilities, axis error, opening)."""
+    from screwgraph.experiments.trial_pictures import plot_estimate_history
+
+    history = result.history
+    key = "opened" if result.opening_source == "truth" else "theta"  # estimated: along the estimate
+    # An estimated opening is in the final estimate's unit: leave out what was logged under another type.
+    opening = [(h["t"], h[key]) for h in history
+               if key in h and (key == "opened" or h.get("joint_type") == result.joint_type_est)]
+    # Without a true joint there is no axis error to plot (a zero twist makes it nan).
+    truth = result.truth_twist_world if result.truth_twist_world is not None else [0.0] * 6
+    return plot_estimate_history(history, truth, result.joint_type_true, path, opening, result.unit)
+
+
 def run_from_args(args) -> int:
     from screwgraph.experiments.open_trial import run_trial
-    from screwgraph.experiments.trial_pictures import plot_estimate_history, write_gif
+    from screwgraph.experiments.trial_pictures import write_gif
 
     config = trial_config_from_args(args)
     if args.video is not None and Path(args.video).suffix.lower() != ".gif":
@@ -113,7 +147,7 @@ def run_from_args(args) -> int:
 
     def on_frame(world, t: float) -> None:
         if args.video is not None:
-            frames.append(world.camera.capture().rgb)
+            frames.append(world.camera.capture_rgb())
 
     result = run_trial(config, on_frame=on_frame)
     if result.unreachable_before_grasp:
@@ -124,15 +158,7 @@ def run_from_args(args) -> int:
     if args.video is not None:
         written.append(str(write_gif(frames, args.video, VIDEO_FPS)))
     if plot_path is not None:
-        history = result.history
-        key = "opened" if result.opening_source == "truth" else "theta"  # estimated: along the estimate
-        # An estimated opening is in the final estimate's unit: leave out what was logged under another type.
-        opening = [(h["t"], h[key]) for h in history
-                   if key in h and (key == "opened" or h.get("joint_type") == result.joint_type_est)]
-        # Without a true joint there is no axis error to plot (a zero twist makes it nan).
-        truth = result.truth_twist_world if result.truth_twist_world is not None else [0.0] * 6
-        written.append(str(plot_estimate_history(history, truth, result.joint_type_true, plot_path, opening,
-                                                 result.unit)))
+        written.append(str(write_estimate_plot(result, plot_path)))
     if args.json:
         out = result.to_json_dict()
         out.pop("history", None)

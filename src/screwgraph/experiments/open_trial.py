@@ -12,21 +12,24 @@ One trial: build the scene with the iiwa (:class:`~screwgraph.world.sim_world.Si
 starting guess (:mod:`screwgraph.control.prior_source`), and let the
 :class:`~screwgraph.control.opening_controller.OpeningController` approach, grasp and open the front
 with the online estimator in the loop; the estimator sees only poses from encoders through forward
-kinematics. The simulator is consulted only to place the handle (the paper's user click), to draw
-priors from the truth, and to score: how far the front opened, whether the grasp slipped or was lost,
-whether any joint left its range or exceeded its datasheet speed, and the tangent similarity of the
-final estimate against the true joint over ``[0, target]``.
+kinematics. With ``prior='network'`` the guess comes from the camera instead: the arm turns out of the
+view, the camera captures, the simulated user clicks the handle, and the vision prior
+(:mod:`~screwgraph.experiments.network_prior`) is the guess. The simulator is consulted only to place
+the handle (the paper's user click), to draw priors from the truth, and to score: how far the front
+opened, whether the grasp slipped or was lost, whether any joint left its range or exceeded its
+datasheet speed, and the tangent similarity of the final estimate against the true joint over
+``[0, target]``.
 
 Target: hinged fronts must open at least ``min(target_rad, target_travel_fraction x range)`` (60 deg,
 or 80 % of a shorter range); drawers and sliders ``min(target_m, target_travel_fraction x travel)`` (25 cm
 or 80 % of the travel).
 
 Bring your own object (``object_file``): the file's worldbody replaces the scene's cabinets and objects,
-at ``object_pose`` or, without one, where :func:`~screwgraph.world.sim_world.place_object_in_reach` puts
+at ``object_pose`` or, without one, where :func:`~screwgraph.world.object_placement.place_object_in_reach` puts
 its handle in comfortable reach. ``object_joint`` is used only to score: without it the true joint is
-unknown, the prior must be ``none``, and the opening is the estimated one: how far the measured grasp
-moved along the final estimate (the largest value reached), the target then being set by the estimated
-type (``target_rad`` or ``target_m``).
+unknown, the prior must be ``none`` or ``network``, and the opening is the estimated one: how far the
+measured grasp moved along the final estimate (the largest value reached), the target then being set by
+the estimated type (``target_rad`` or ``target_m``).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ import numpy as np
 
 from screwgraph.control.opening_controller import OpeningConfig, OpeningController
 from screwgraph.control.opening_schedule import measured_progress
-from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_KINDS, make_prior
+from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_SOURCES, make_prior
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
 from screwgraph.estimator import EstimatorConfig
@@ -50,7 +53,8 @@ from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.screw import JointType
 from screwgraph.world.scene import DEFAULT_SCENE, ObjectPlacement, SceneDescription
-from screwgraph.world.sim_world import ObjectFront, SimWorld, T_world_base_of, place_object_in_reach
+from screwgraph.world.object_placement import place_object_in_reach
+from screwgraph.world.sim_world import ObjectFront, SimWorld, T_world_base_of
 from screwgraph.world.validation import check_finite
 
 FAILURES = ("unreachable", "grasp_failed", "slipped", "timeout", "no_motion", "stopped_short")
@@ -70,7 +74,14 @@ class TrialConfig:
         object_joint: with ``object_file``: the joint that moves the handle, for scoring only (or None).
         object_pose: with ``object_file``: ``((x, y, z), yaw_deg)`` of the file's origin in the world, or
             None to place the handle in comfortable reach.
-        prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy``.
+        prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy`` (drawn from the truth by
+            :func:`~screwgraph.control.prior_source.make_prior`) or ``network`` (the vision prior: the camera
+            captures, the simulated user clicks the handle, the flow network and the affordance fit give the
+            guess; see :mod:`screwgraph.experiments.network_prior`; on a vision failure the trial runs
+            without a prior and ``TrialResult.vision`` says why).
+        click_uv: with ``prior='network'``: the clicked pixel ``(u, v)``; None: where the handle projects.
+        clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
+            at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
         time_limit_s: simulated time before the trial is called a ``timeout``.
         target_rad: opening a hinged front must reach.
@@ -102,6 +113,8 @@ class TrialConfig:
     object_joint: str | None = None
     object_pose: tuple[tuple[float, float, float], float] | None = None
     prior: str = "none"
+    click_uv: tuple[float, float] | None = None
+    clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
     target_rad: float = float(np.deg2rad(60.0))
@@ -131,8 +144,20 @@ class TrialConfig:
                 raise InputError("TrialConfig.scene has no fronts to open")
             if self.front is not None and self.front not in names:
                 raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
-        if self.prior not in PRIOR_KINDS:
-            raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_KINDS)}")
+        if self.prior not in PRIOR_SOURCES:
+            raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_SOURCES)}")
+        if not isinstance(self.clear_view, bool):
+            raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
+        if self.click_uv is not None:
+            if self.prior != "network":
+                raise InputError(f"a click (TrialConfig.click_uv, --click) needs prior 'network', not {self.prior!r}")
+            try:
+                u, v = (float(c) for c in self.click_uv)
+            except (TypeError, ValueError):
+                raise InputError(f"TrialConfig.click_uv must be a pixel (u, v) of two numbers, got "
+                                 f"{self.click_uv!r}") from None
+            if not (np.isfinite(u) and np.isfinite(v)):
+                raise InputError(f"TrialConfig.click_uv must be finite, got {self.click_uv!r}")
         for name in ("time_limit_s", "target_rad", "target_m", "frame_rate_hz", "slip_distance_m",
                      "grasp_lost_time_s", "prior_sigma"):
             value = getattr(self, name)
@@ -156,7 +181,7 @@ class TrialConfig:
             raise InputError("an object needs the name of its handle site (TrialConfig.handle_site, --handle-site)")
         if self.object_joint is not None and (not isinstance(self.object_joint, str) or not self.object_joint):
             raise InputError(f"TrialConfig.object_joint must be a joint name or None, got {self.object_joint!r}")
-        if self.object_joint is None and self.prior != "none":
+        if self.object_joint is None and self.prior not in ("none", "network"):
             raise InputError(f"prior {self.prior!r} is drawn from the true joint; give the object's joint "
                              "(--joint NAME) or use prior 'none'")
         if self.object_pose is not None:
@@ -235,12 +260,15 @@ class TrialResult:
     cpu_time_s: float = 0.0  # CPU seconds of the whole trial (this process), robust to other load
     estimator_cpu_s: float = 0.0  # CPU seconds inside the estimator's calls
     forced_resolves: int = 0  # batch re-solves the controller's supervisor asked for
+    explorations: int = 0  # compliant probings for a direction the part moves in (sliding doors)
+    exploration_time_s: float = 0.0  # simulated seconds spent probing
     opening_source: str = "truth"  # 'truth': the simulator's joint; 'estimate': along the final estimate
     handle_position_world_m: list | None = None  # (3,) the handle site at the start
     object_file: str | None = None  # a bring-your-own object's MJCF file
     object_pose: list | None = None  # [x, y, z, yaw_deg] of the object's origin in the world (m, deg)
     object_placement: str | None = None  # 'automatic' (placed in reach) or 'given' (object_pose)
     notes: list = field(default_factory=list)  # remarks for people (e.g. a handle site turned round)
+    vision: dict | None = None  # prior 'network': the camera step (click, mask, prior, errors, timings, failure)
     events: list = field(default_factory=list)  # (t, phase or event)
     history: list = field(default_factory=list)  # dicts: t, joint_type, twist, theta, type_probabilities,
     #                                              n_measurements, twist_source, theta_target, opened (truth)
@@ -276,6 +304,10 @@ class TrialResult:
             lines.append(f"{self.object_file} placed at x {x:.3f}, y {y:.3f}, z {z:.3f} m, yaw {yaw:.1f} deg "
                          f"({self.object_placement}; --object-pose {self.object_pose_text()})")
         lines.extend(f"note: {note}" for note in self.notes)
+        if self.vision is not None:
+            from screwgraph.experiments.network_prior import vision_summary
+
+            lines.append(vision_summary(self.vision))
         lines.append(f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f}"
                      f"{estimated} of {scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true "
                      f"{self.joint_type_true}), tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated "
@@ -374,9 +406,25 @@ def _similarity(estimate, truth, target: float) -> float:
     return tangent_similarity(estimate.twist_world, truth.grasp_position, truth.grasp_velocity, target)
 
 
+@dataclass(frozen=True)
+class _NoCameraStep:
+    """What a trial without the network prior's camera step adds to the counts: nothing."""
+
+    limit_violations: int = 0
+    velocity_violations: int = 0
+    max_speed_fraction: float = 0.0
+    events: tuple = ()
+
+
 def run_trial(config: TrialConfig = TrialConfig(),
-              on_frame: Callable[[SimWorld, float], None] | None = None) -> TrialResult:
-    """Run one trial; ``on_frame(world, t)`` is called at ``frame_rate_hz`` (e.g. to record a video).
+              on_frame: Callable[[SimWorld, float], None] | None = None,
+              on_vision: Callable | None = None) -> TrialResult:
+    """Run one trial; ``on_frame(world, t)`` is called at ``frame_rate_hz`` (e.g. to record a video), with
+    ``t`` the simulated seconds since the trial began.
+
+    With ``prior='network'``, ``on_vision(observation)`` receives the camera step's
+    :class:`~screwgraph.experiments.network_prior.Observation` (frame, click, mask, flow, fit) before the
+    approach starts.
 
     Raises InputError for a bad object file, handle site or joint; an unreachable handle is a trial
     failure (``failure == 'unreachable'``, see ``TrialResult.unreachable_before_grasp``).
@@ -390,8 +438,20 @@ def run_trial(config: TrialConfig = TrialConfig(),
     try:
         truth = world.front_truth(front) if world.front_joint_type(front) is not None else None
         T_world_handle = world.handle_pose_world(front)
-        guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
-                           edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
+        t_trial0, observation = world.robot.time_s(), None
+        if on_frame is not None:
+            on_frame(world, 0.0)
+        if config.prior == "network":
+            from screwgraph.experiments.network_prior import observe_and_estimate
+
+            observation = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame,
+                                               seed=int(rng.integers(2**31)))
+            guess = observation.guess
+            if on_vision is not None:
+                on_vision(observation)
+        else:
+            guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
+                               edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
         estimator = OnlineArticulationEstimator(
             OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
                          max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
@@ -400,8 +460,6 @@ def run_trial(config: TrialConfig = TrialConfig(),
         scorer = _Scorer(world, front, config)
         frame_every = max(1, round(config.controller.control_rate_hz / config.frame_rate_hz))
         t_start, cycles = world.robot.time_s(), 0
-        if on_frame is not None:
-            on_frame(world, 0.0)
         while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:
             q_prev, n_logged = controller.q_cmd, len(controller.history)
             controller.cycle()
@@ -410,21 +468,23 @@ def run_trial(config: TrialConfig = TrialConfig(),
                 controller.history[-1]["opened"] = world.front_opening(front)
             cycles += 1
             if on_frame is not None and cycles % frame_every == 0:
-                on_frame(world, world.robot.time_s() - t_start)
+                on_frame(world, world.robot.time_s() - t_trial0)
             if scorer.slipped or scorer.grasp_lost:
                 break
-        sim_time = world.robot.time_s() - t_start
+        sim_time = world.robot.time_s() - t_trial0  # with the network prior's camera step, if any
         estimate = estimator.estimate(covariance=False)
         target, unit = trial_target(world, front, config, None if estimate is None else estimate.joint_type)
         if scorer.truth_known:
             opened, opened_final = scorer.opened, world.front_opening(front)
         else:
             opened, opened_final = estimated_opening(estimate, controller.T_world_grasp0, scorer.poses_world)
-        notes = [f"the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
+        notes = ["the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
             if world.handle_flipped(front) else []
         front_kind = world.front_kind(front)
     finally:
         world.close()
+    # The camera step's motions (turning out of the view and back) are watched like the opening's.
+    seen = observation if observation is not None else _NoCameraStep()
     reached = opened >= target
     success = reached and not (scorer.slipped or scorer.grasp_lost)
     failure = None
@@ -444,17 +504,20 @@ def run_trial(config: TrialConfig = TrialConfig(),
         truth_twist_world=None if truth is None else [float(v) for v in truth.twist_world],
         joint_type_est=None if estimate is None else estimate.joint_type.value,
         tangent_similarity=_similarity(estimate, truth, target), slipped=scorer.slipped,
-        grasp_lost=scorer.grasp_lost, limit_violations=scorer.limit_violations,
-        velocity_violations=scorer.velocity_violations, max_speed_fraction=scorer.max_speed_fraction,
+        grasp_lost=scorer.grasp_lost, limit_violations=scorer.limit_violations + seen.limit_violations,
+        velocity_violations=scorer.velocity_violations + seen.velocity_violations,
+        max_speed_fraction=max(scorer.max_speed_fraction, seen.max_speed_fraction),
         sim_time_s=float(sim_time), wall_time_s=time.perf_counter() - wall_start, failure=failure,
         prior=config.prior, prior_type=None if guess.joint_type is None else guess.joint_type.value,
         prior_wrong=guess.wrong_type, prior_description=guess.description, seed=int(config.seed),
         n_measurements=int(estimator.n_measurements), cpu_time_s=time.process_time() - cpu_start,
         estimator_cpu_s=float(controller.estimator_cpu_s),
         forced_resolves=int(controller.forced_resolves),
+        explorations=int(controller.explorations), exploration_time_s=float(controller.exploration_time_s),
         opening_source="truth" if scorer.truth_known else "estimate",
         handle_position_world_m=[float(v) for v in T_world_handle[:3, 3]],
         object_file=config.object_file,
         object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
         object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
-        notes=notes, events=list(controller.events), history=controller.history)
+        notes=notes, events=list(seen.events) + list(controller.events), history=controller.history,
+        vision=None if observation is None else observation.record)

@@ -1,13 +1,15 @@
 """Geometric perception for the vision prior: from a clicked pixel of an RGB-D frame to a twist prior.
 
-The pipeline of the paper's "Initialization" section, without the network:
+The pipeline of the paper's "Initialization" section (all of it in one call:
+:func:`~screwgraph.perception.vision_prior.vision_prior`):
 
 1. :mod:`~screwgraph.perception.click_segmentation`: the user clicks the grasp point; the moving part under
    the click is masked (``geometric`` region growing on depth, ``oracle`` from the simulator's
    segmentation, or ``sam`` with a local Segment Anything checkpoint).
 2. :mod:`~screwgraph.perception.point_cloud`: the masked depth pixels become points in the camera frame.
-3. A flow network (not here) predicts each point's articulation flow in the camera frame;
-   :mod:`~screwgraph.perception.ground_truth_flow` computes the true flow in the simulator instead.
+3. :mod:`~screwgraph.perception.flow_network` predicts each point's articulation flow in the camera frame
+   (:mod:`~screwgraph.perception.ground_truth_flow` computes the true flow in the simulator, for training
+   and tests).
 4. :mod:`~screwgraph.perception.affordance_prior`: a twist prior ``xi_tilde`` with a covariance is fitted
    to the points and their flow (the paper's two-plane method, or a robust linear screw fit) and handed
    to the estimator as a :class:`~screwgraph.affordance_factor.TwistPrior`.

@@ -27,7 +27,11 @@ Methods (:data:`METHODS`):
   prismatic joint along the mean flow, otherwise the planes' intersection is the hinge. That line lies
   in the plane of the points, so a hinge behind the panel's face comes out a panel thickness off.
 
-Both results are oriented so that ``+theta`` moves the grasp point along the flow next to it.
+Both results are oriented so that ``+theta`` moves the grasp point along the flow next to it. The default
+is :data:`DEFAULT_METHOD` (``two_plane``), the better of the two on a network's flow; the linear fit is
+exact on ground-truth flow and locates a hinge that is behind the panel's face, but on a network's flow of a
+door, which mixes in some of a sliding door's sideways flow, it puts the hinge too far out (in-plane flow
+does not tilt the two-plane method's second plane).
 
 Covariance (the paper fixes ``sigma = 1e-3``): the sandwich covariance of the Huber estimate of the
 chosen joint model at the fitted twist (the 5 revolute parameters, or the general rigid field for a
@@ -54,6 +58,10 @@ from screwgraph.perception.point_cloud import fit_plane
 from screwgraph.screw import JointType, skew
 
 METHODS = ("linear", "two_plane")
+#: The default method: the one that did better on network flow of unseen cabinets (``screwgraph experiment
+#: vision``, docs/perception.md: more priors with the whole motion right, a smaller median axis error and a
+#: hinge 6-7 cm instead of 11-21 cm from the true one at the grasp point), and about 8x faster.
+DEFAULT_METHOD = "two_plane"
 _CONVERGED = 1e-9  # re-weighting stops when no parameter moves by more than this (flow units)
 
 
@@ -103,7 +111,7 @@ class _Problem:
     grasp: np.ndarray  # the grasp point, centred
 
 
-def prior_from_flow(points_cam, flow_cam, T_world_cam, grasp_point_cam, method: str = "linear",
+def prior_from_flow(points_cam, flow_cam, T_world_cam, grasp_point_cam, method: str = DEFAULT_METHOD,
                     config: AffordanceFitConfig | None = None) -> AffordanceFit:
     """Fit a twist prior to ``(N, 3)`` points and their flow (camera frame); see the module docstring."""
     if method not in METHODS:

@@ -19,7 +19,10 @@ Backends (:data:`BACKENDS`):
   filled, and parts that stand off the panel towards the camera by up to ``protrusion_max_m`` and whose
   foot on the plane lies on the panel (the handle) are added. Noisy depth is measured (second
   differences in the window) and widens the plane tolerance and the normals' baseline; isolated
-  off-plane specks are ignored; the gap lines in colour then still separate the fronts.
+  off-plane specks are ignored; the gap lines in colour then still separate the fronts. All of this
+  runs on a crop around the click that grows until the mask keeps clear of its sides, which gives the
+  whole image's mask at a fraction of the cost (27-38 ms per mask on the default scene on one core of
+  this machine, against 150-250 ms for the whole image; see ``_geometric_mask``).
 * ``oracle``: the pixels with the clicked pixel's id in ``frame.segmentation`` (a simulator's body ids).
 * ``sam``: Segment Anything with a local checkpoint; needs the ``segment_anything`` package, never
   downloads anything.
@@ -41,11 +44,17 @@ from scipy.spatial import ConvexHull, QhullError
 
 from screwgraph.errors import InputError
 from screwgraph.perception import PerceptionError
-from screwgraph.perception.point_cloud import (Plane, depth_noise_m, fit_plane, normals_cam,
-                                              organized_points_cam, pixel_of, pixels_from_points_cam)
+from screwgraph.perception.point_cloud import (Plane, depth_noise_m, fit_plane, organized_points_cam, pixel_of,
+                                              pixels_from_points_cam, rays_cam_from_pixels)
 from screwgraph.robot_interface import RGBDFrame
 
 BACKENDS = ("geometric", "oracle", "sam")
+#: The region of interest is bounded by scanning this many image rows and as many columns ...
+_ROI_LINES = 9
+#: ... this far apart (metres on the panel, at the click's depth), centred on the click's foot.
+_ROI_LINE_SPACING_M = 0.04
+#: Plane refits use at most this many of a region's points.
+_REFIT_POINTS = 4096
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 _EIGHT_CONNECTED = ndimage.generate_binary_structure(2, 2)
 
@@ -88,10 +97,10 @@ def segment_click(frame: RGBDFrame, u: float, v: float, backend: str = "geometri
     config = config or GeometricSegmentationConfig()
     ui, vi = _check_click(frame, u, v)
     where = f"the click (u, v) = ({ui}, {vi})"
-    points = organized_points_cam(frame.depth_m, frame.K)
+    grasp_cam = rays_cam_from_pixels(frame.K, np.array([[ui, vi]]))[0] * float(frame.depth_m[vi, ui])
     plane = None
     if backend == "geometric":
-        mask, plane = _geometric_mask(frame, points, ui, vi, config, where)
+        mask, plane = _geometric_mask(frame, ui, vi, config, where)
     elif backend == "oracle":
         mask = _oracle_mask(frame, ui, vi, where)
     else:
@@ -100,7 +109,7 @@ def segment_click(frame: RGBDFrame, u: float, v: float, backend: str = "geometri
     if n_pixels < config.min_pixels:
         raise PerceptionError(f"the mask of {where} is empty: {n_pixels} pixels with depth, fewer than "
                               f"{config.min_pixels}; click on the middle of a door or drawer front")
-    return PartMask(mask, (ui, vi), points[vi, ui].copy(), backend, plane)
+    return PartMask(mask, (ui, vi), grasp_cam, backend, plane)
 
 
 def _check_click(frame: RGBDFrame, u: float, v: float) -> tuple[int, int]:
@@ -127,18 +136,74 @@ def _oracle_mask(frame: RGBDFrame, ui: int, vi: int, where: str) -> np.ndarray:
 # --- geometric backend ---------------------------------------------------------------------------------
 
 
-def _geometric_mask(frame, points, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
+def _geometric_mask(frame, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
+    """The panel's mask and plane; the work is done in a region of interest (ROI) around the click.
+
+    Only the seed window (padded for the normals' support) is processed to find the seed plane. A few
+    image rows and columns through the click's foot on that plane then bound the panel (see
+    :func:`_initial_roi`), and the region growing runs on that crop. If the mask comes within
+    :func:`_guard_px` of a side of the crop that is not the image's edge, that side moves out (by half
+    the crop's size) and the crop is processed again, so the result is the one the whole image would
+    give: every operation (normals, grooves, specks, erosion, hull, protrusions) reaches at most the
+    guard's width.
+    """
+    h, w = frame.depth_m.shape
     window = _seed_window(frame, ui, vi, cfg)
     sigma_m = depth_noise_m(frame.depth_m[window])
     # Noisy depth needs a longer baseline for its normals: about two noise stds per step.
     pixel_m = float(frame.depth_m[vi, ui]) / frame.K[0, 0]
-    normals = normals_cam(points, int(np.clip(np.ceil(sigma_m / (2.0 * pixel_m)), 1, 4)))
-    plane, tolerance = _seed_plane(points, normals, window, points[vi, ui], sigma_m, cfg, where)
+    step_px = int(np.clip(np.ceil(sigma_m / (2.0 * pixel_m)), 1, 4))
+    guard = _guard_px(step_px, cfg)
+    seed_box = _padded((window[0].start, window[0].stop, window[1].start, window[1].stop), 3 * step_px + 2, h, w)
+    seed = _Crop(frame, seed_box)
+    seed_points = seed.points()
+    seed_normals = _normals(seed_points, step_px)
+    click_cam = seed_points[vi - seed_box[0], ui - seed_box[2]]
+    plane, tolerance = _seed_plane(seed_points, seed_normals, seed.local(window), click_cam, sigma_m, cfg, where)
     _refuse_horizontal(frame, plane, cfg, where)
-    grooves = _colour_grooves(frame.rgb, cfg) if cfg.use_colour_grooves else np.zeros(frame.depth_m.shape, bool)
+    box = _initial_roi(frame, plane, tolerance, click_cam, window, guard, cfg)
+    while True:
+        crop = _Crop(frame, box)
+        local_mask, local_plane = _grow_in_crop(crop, step_px, plane, tolerance, ui - box[2], vi - box[0], cfg, where)
+        touching = _touching_sides(local_mask, box, guard, h, w)
+        if not touching:
+            break
+        box = _expanded(box, touching, h, w)
+    mask = np.zeros((h, w), bool)
+    mask[box[0]:box[1], box[2]:box[3]] = local_mask
+    return mask, local_plane
+
+
+class _Crop:
+    """A rectangle ``(v0, v1, u0, u1)`` of a frame, with its own intrinsics (principal point shifted)."""
+
+    def __init__(self, frame: RGBDFrame, box: tuple[int, int, int, int]):
+        v0, v1, u0, u1 = box
+        self.box = box
+        self.depth_m = frame.depth_m[v0:v1, u0:u1]
+        self.rgb = frame.rgb[v0:v1, u0:u1]
+        self.K = frame.K.copy()
+        self.K[0, 2] -= u0
+        self.K[1, 2] -= v0
+        self.T_world_cam = frame.T_world_cam
+
+    def points(self) -> np.ndarray:
+        """The crop's organized camera-frame points (the same values as the whole image's)."""
+        return organized_points_cam(self.depth_m, self.K)
+
+    def local(self, window: tuple[slice, slice]) -> tuple[slice, slice]:
+        v0, _, u0, _ = self.box
+        return slice(window[0].start - v0, window[0].stop - v0), slice(window[1].start - u0, window[1].stop - u0)
+
+
+def _grow_in_crop(crop: _Crop, step_px, plane, tolerance, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
+    """The region growing of the module docstring on one crop (click ``(ui, vi)`` in crop pixels)."""
+    points = crop.points()
+    normals = _normals(points, step_px)
+    grooves = _colour_grooves(crop.rgb, cfg) if cfg.use_colour_grooves else np.zeros(crop.depth_m.shape, bool)
     for _ in range(2):  # grow, refit the plane to the region, grow again with the refined plane
         candidates = _without_specks(_on_plane(points, normals, plane, tolerance, cfg), cfg) & ~grooves
-        region = _grow(frame, points, candidates, plane, ui, vi, cfg)
+        region = _grow(crop, points, candidates, plane, ui, vi, cfg)
         if region is None or region.sum() < 3:
             raise PerceptionError(f"the mask of {where} is empty: no pixel of the plane under the click")
         plane, tolerance = _refit(points[region], tolerance / cfg.noise_factor, cfg)
@@ -146,8 +211,110 @@ def _geometric_mask(frame, points, ui, vi, cfg, where) -> tuple[np.ndarray, Plan
     # still on the plane and inside the region's outline.
     hull = _hull_mask(region)
     region |= hull & _on_plane(points, normals, plane, tolerance, cfg)
-    region |= _protrusions(frame, points, region, hull, plane, tolerance, cfg)
+    region |= _protrusions(crop, points, region, hull, plane, tolerance, cfg)
     return ndimage.binary_fill_holes(region), plane
+
+
+def _guard_px(step_px: int, cfg) -> int:
+    """How far from a crop's edge its result can differ from the whole image's: the normals' support
+    (``3 step_px``), the grooves' 5 x 5 closing (4 px), a speck cut by the edge (``speck_px``) and the
+    channel cut (``leak_cut_px + 1``), plus a pixel."""
+    return max(3 * step_px, 4, cfg.speck_px, cfg.leak_cut_px + 1) + 1
+
+
+def _padded(box, pad: int, h: int, w: int) -> tuple[int, int, int, int]:
+    v0, v1, u0, u1 = box
+    return max(v0 - pad, 0), min(v1 + pad, h), max(u0 - pad, 0), min(u1 + pad, w)
+
+
+def _touching_sides(mask: np.ndarray, box, guard: int, h: int, w: int) -> tuple[str, ...]:
+    """The sides of the crop (``top``, ``bottom``, ``left``, ``right``) that are not the image's edge and
+    that the mask comes within ``guard`` pixels of."""
+    rows, cols = np.any(mask, axis=1), np.any(mask, axis=0)
+    if not rows.any():
+        return ()
+    r = np.flatnonzero(rows)
+    c = np.flatnonzero(cols)
+    v0, v1, u0, u1 = box
+    sides = []
+    if v0 > 0 and r[0] < guard:
+        sides.append("top")
+    if v1 < h and r[-1] >= (v1 - v0) - guard:
+        sides.append("bottom")
+    if u0 > 0 and c[0] < guard:
+        sides.append("left")
+    if u1 < w and c[-1] >= (u1 - u0) - guard:
+        sides.append("right")
+    return tuple(sides)
+
+
+def _expanded(box, sides, h: int, w: int) -> tuple[int, int, int, int]:
+    """``box`` with each of ``sides`` moved out by half the box's size (at least 32 pixels)."""
+    v0, v1, u0, u1 = box
+    dv, du = max((v1 - v0) // 2, 32), max((u1 - u0) // 2, 32)
+    return (max(v0 - dv, 0) if "top" in sides else v0, min(v1 + dv, h) if "bottom" in sides else v1,
+            max(u0 - du, 0) if "left" in sides else u0, min(u1 + du, w) if "right" in sides else u1)
+
+
+def _initial_roi(frame, plane: Plane, tolerance: float, click_cam, window, guard: int, cfg):
+    """A crop ``(v0, v1, u0, u1)`` that probably holds the whole panel: the extent of the panel along
+    rows and columns around the click's foot on the plane, an eighth larger each way, with
+    the seed window and the guard band.
+
+    Along each line a pixel counts as the panel's unless it has no depth, lies behind the plane by more
+    than the tolerance, stands off it by more than ``protrusion_max_m`` or is on a dark groove; the panel
+    ends at the first such pixel. A line can end early on the handle, its shadow
+    or a gap line that crosses it at a slant, so there are :data:`_ROI_LINES` rows and as many columns,
+    :data:`_ROI_LINE_SPACING_M` apart around the foot, and the crop spans the longest runs. A crop that
+    is too small only costs a second pass (the mask touches its side, which then moves out); one that
+    reaches into a coplanar neighbour only costs time.
+    """
+    h, w = frame.depth_m.shape
+    foot = click_cam - (float(click_cam @ plane.normal) - plane.offset) * plane.normal
+    fu, fv = pixels_from_points_cam(frame.K, foot[None])[0]
+    if not np.all(np.isfinite([fu, fv])):
+        fu, fv = (window[1].start + window[1].stop) // 2, (window[0].start + window[0].stop) // 2
+    fu, fv = int(np.clip(round(fu), 0, w - 1)), int(np.clip(round(fv), 0, h - 1))
+    spacing_px = _ROI_LINE_SPACING_M * frame.K[0, 0] / float(foot[2]) if foot[2] > 0 else 10.0
+    offsets = np.unique(np.round(np.arange(-(_ROI_LINES // 2), _ROI_LINES // 2 + 1) * spacing_px).astype(int))
+    rows, cols = fv + offsets, fu + offsets
+    u_lo, u_hi = _panel_runs(frame, plane, tolerance, cfg, rows[(rows >= 0) & (rows < h)], fu, along_rows=True)
+    v_lo, v_hi = _panel_runs(frame, plane, tolerance, cfg, cols[(cols >= 0) & (cols < w)], fv, along_rows=False)
+    pad_v = (v_hi - v_lo) // 8 + guard
+    pad_u = (u_hi - u_lo) // 8 + guard
+    box = (max(v_lo - pad_v, 0), min(v_hi + pad_v, h), max(u_lo - pad_u, 0), min(u_hi + pad_u, w))
+    seed = _padded((window[0].start, window[0].stop, window[1].start, window[1].stop), guard, h, w)
+    return min(box[0], seed[0]), max(box[1], seed[1]), min(box[2], seed[2]), max(box[3], seed[3])
+
+
+def _panel_runs(frame, plane: Plane, tolerance: float, cfg, lines: np.ndarray, centre: int,
+                along_rows: bool) -> tuple[int, int]:
+    """``[lo, hi)``: the union of the runs of panel pixels through ``centre`` along image rows ``lines``
+    (``along_rows``) or columns ``lines``; ``[centre, centre + 1)`` when there are none."""
+    if len(lines) == 0:
+        return centre, centre + 1
+    depth = frame.depth_m if along_rows else frame.depth_m.T
+    (fa, ca), (fx, cx) = ((frame.K[0, 0], frame.K[0, 2]), (frame.K[1, 1], frame.K[1, 2])) if along_rows else \
+        ((frame.K[1, 1], frame.K[1, 2]), (frame.K[0, 0], frame.K[0, 2]))
+    n_along, n_across = (plane.normal[0], plane.normal[1]) if along_rows else (plane.normal[1], plane.normal[0])
+    z = depth[lines].astype(float)  # (lines, length)
+    along = (np.arange(z.shape[1]) - ca) / fa
+    across = (lines.astype(float) - cx) / fx
+    height = z * (n_along * along[None] + n_across * across[:, None] + plane.normal[2]) - plane.offset
+    stop = ~(z > 0) | (height < -tolerance) | (height > cfg.protrusion_max_m)
+    if cfg.use_colour_grooves:
+        # Each line's 9-pixel strip, stacked: a 5 x 5 closing at a strip's middle line sees only its strip.
+        # (Beyond the image edge the strip is mirrored, as the closing's own boundary rule does.)
+        index = (lines[:, None] + np.arange(-4, 5)[None]).ravel()
+        index = np.where(index < 0, -index - 1, np.where(index >= depth.shape[0],
+                                                         2 * depth.shape[0] - index - 1, index))
+        strips = frame.rgb[index] if along_rows else frame.rgb[:, index].transpose(1, 0, 2)
+        stop |= _colour_grooves(strips, cfg)[4::9]
+    length = stop.shape[1]
+    before, after = stop[:, :centre], stop[:, centre:]
+    lo = np.where(before.any(1), centre - np.argmax(before[:, ::-1], axis=1), 0)
+    hi = np.where(after.any(1), centre + np.argmax(after, axis=1), length)
+    return int(min(lo.min(), centre)), int(max(hi.max(), centre + 1))
 
 
 def _refuse_horizontal(frame, plane: Plane, cfg, where: str) -> None:
@@ -158,11 +325,31 @@ def _refuse_horizontal(frame, plane: Plane, cfg, where: str) -> None:
                               "deg from vertical), not on a door or drawer front")
 
 
+def _normals(points: np.ndarray, step_px: int) -> np.ndarray:
+    """:func:`~screwgraph.perception.point_cloud.normals_cam` in single precision (twice as fast; normals
+    are only compared with a 25 deg tolerance)."""
+    s = step_px
+    p = points.astype(np.float32)
+    h, w, _ = p.shape
+    du = np.full((3, h, w), np.nan, np.float32)
+    dv = np.full((3, h, w), np.nan, np.float32)
+    du[:, :, s:-s] = np.moveaxis(p[:, 2 * s:] - p[:, :-2 * s], -1, 0)
+    dv[:, s:-s] = np.moveaxis(p[2 * s:] - p[:-2 * s], -1, 0)
+    n = np.stack([dv[1] * du[2] - dv[2] * du[1], dv[2] * du[0] - dv[0] * du[2], dv[0] * du[1] - dv[1] * du[0]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.sqrt(np.sum(n * n, axis=0))
+    n = np.nan_to_num(n, nan=0.0, posinf=0.0, neginf=0.0)
+    n = ndimage.uniform_filter(n, size=(1, 4 * s + 1, 4 * s + 1))
+    norm = np.sqrt(np.sum(n * n, axis=0))
+    out = np.where(norm > 0.5, n / np.maximum(norm, 1e-12), 0.0)
+    return np.moveaxis(out, 0, -1)
+
+
 def _colour_grooves(rgb: np.ndarray, cfg) -> np.ndarray:
     """Thin dark lines (at most 4 px wide): pixels much darker than the grey closing of their 5x5 patch."""
-    grey = np.asarray(rgb, dtype=float).mean(axis=-1)
-    closed = ndimage.grey_closing(grey, size=(5, 5))
-    return closed - grey > cfg.groove_contrast * np.maximum(closed, 1.0)
+    grey3 = np.asarray(rgb, dtype=np.uint16).sum(axis=-1)  # 3 x the grey value, exact in integers
+    closed3 = ndimage.grey_closing(grey3, size=(5, 5))
+    return (closed3 - grey3) > cfg.groove_contrast * np.maximum(closed3, 3)
 
 
 def _seed_window(frame, ui, vi, cfg) -> tuple[slice, slice]:
@@ -180,28 +367,37 @@ def _seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: 
     a handle hits a bar that stands off its panel, and behind a panel edge there may be a larger plinth
     or floor: so the planes are taken in turn (most support first, among the pixels no earlier plane
     took), and a later one wins if it lies between the earlier one and the click and has at least
-    ``seed_min_support`` of the first one's support.
+    ``seed_min_support`` of the first one's support. Supports are counted on every other pixel of the
+    window in each direction (a quarter of them); the chosen plane's pixels are all those on it.
     """
     n_hyp, offsets = _triangle_planes(points[window])
     p, n = points[window].reshape(-1, 3), normals[window].reshape(-1, 3)
+    rows, cols = np.indices(points[window].shape[:2])
     ok = np.isfinite(p[:, 2]) & (np.abs(n).sum(1) > 0)
+    counted = (((rows % 2 == 0) & (cols % 2 == 0)).ravel())[ok]
     p, n = p[ok], n[ok]
-    if len(p) < 10 or len(offsets) == 0:
+    if len(p) < 10 or len(offsets) == 0 or not counted.any():
         raise PerceptionError(f"no surface around {where}: too few pixels with depth")
     tol = max(3.0 * cfg.plane_tolerance_m, cfg.noise_factor * sigma_m)
     cos_tol = math.cos(math.radians(cfg.normal_tolerance_deg))
-    on = (np.abs(p @ n_hyp.T - offsets) < tol) & (n @ n_hyp.T > cos_tol)  # (pixels, proposals)
+
+    def on_planes(rows_p, rows_n, which=slice(None)):  # (pixels, proposals): on the plane, normal along it
+        return (np.abs(rows_p @ n_hyp[which].T - offsets[which]) < tol) & (rows_n @ n_hyp[which].T > cos_tol)
+
+    on = on_planes(p[counted], n[counted])
     height = n_hyp @ click_cam - offsets  # > 0: the click is in front of the plane
-    free, limit, first, chosen = np.ones(len(p), bool), np.inf, None, None
+    on_counts = on.astype(np.float32)  # supports as one matrix product (exact: counts < 2^24)
+    free, limit, first, h_chosen = np.ones(len(on), bool), np.inf, None, None
     for _ in range(3):
-        support = np.where((height > -tol) & (height < limit - tol), (on & free[:, None]).sum(0), 0)
+        support = np.where((height > -tol) & (height < limit - tol), free.astype(np.float32) @ on_counts, 0)
         h = int(np.argmax(support))
         if support[h] == 0 or (first is not None and support[h] < cfg.seed_min_support * first):
             break
         first = support[h] if first is None else first
-        chosen, limit, free = on[:, h], height[h], free & ~on[:, h]
-    if chosen is None:  # the click is behind every plane: take the best supported one
-        chosen = on[:, int(np.argmax(on.sum(0)))]
+        h_chosen, limit, free = h, height[h], free & ~on[:, h]
+    if h_chosen is None:  # the click is behind every plane: take the best supported one
+        h_chosen = int(np.argmax(on.sum(0)))
+    chosen = on_planes(p, n, slice(h_chosen, h_chosen + 1))[:, 0]
     if chosen.sum() < 3:
         raise PerceptionError(f"no plane around {where}: the surface there is not flat")
     return _refit(p[chosen], sigma_m, cfg)
@@ -226,14 +422,23 @@ def _triangle_planes(window_points: np.ndarray, n_side: int = 15) -> tuple[np.nd
 
 
 def _refit(points: np.ndarray, sigma_m: float, cfg) -> tuple[Plane, float]:
-    """Robust refit, oriented towards the camera; the tolerance from the residuals' robust spread."""
-    fit = fit_plane(points, inlier_m=max(cfg.plane_tolerance_m, sigma_m))
+    """Robust refit, oriented towards the camera; the tolerance from the residuals' robust spread.
+
+    A region of tens of thousands of pixels is fitted on every k-th of its points (at most
+    :data:`_REFIT_POINTS`, in raster order, so spread over the whole region): a plane's parameters from
+    4096 points differ from those of all points by far less than the tolerance. The weights are those of
+    every point.
+    """
+    inlier_m = max(cfg.plane_tolerance_m, sigma_m)
+    sample = points[::-(-len(points) // _REFIT_POINTS)] if len(points) > _REFIT_POINTS else points
+    fit = fit_plane(sample, inlier_m=inlier_m)
     normal, offset = fit.normal, fit.offset
     if offset > 0:  # the camera (the origin) must be on the side the normal points to
         normal, offset = -normal, -offset
-    residual = points @ normal - offset
+    residual = sample @ normal - offset
     sigma = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
-    return Plane(normal, offset, fit.weights), max(cfg.plane_tolerance_m, cfg.noise_factor * sigma)
+    weights = fit.weights if sample is points else 1.0 / (1.0 + ((points @ normal - offset) / inlier_m) ** 2)
+    return Plane(normal, offset, weights), max(cfg.plane_tolerance_m, cfg.noise_factor * sigma)
 
 
 def _on_plane(points, normals, plane: Plane, tolerance: float, cfg) -> np.ndarray:
@@ -297,8 +502,16 @@ def _hull_mask(region: np.ndarray) -> np.ndarray:
     except (QhullError, ValueError):
         return region.copy()
     v0, v1, u0, u1 = v.min(), v.max() + 1, u.min(), u.max() + 1
-    gv, gu = np.mgrid[v0:v1, u0:u1]
-    inside = np.all(np.stack([gu, gv], axis=-1) @ hull.equations[:, :2].T + hull.equations[:, 2] <= 0.5, axis=-1)
+    # Pixel (u, v) is inside when a u + b v + c <= 0.5 for every hull facet (a, b, c): per row, an
+    # interval of u between the facets that face left (a < 0) and those that face right (a > 0).
+    a, b, c = hull.equations.T
+    rows = np.arange(v0, v1, dtype=float)[:, None]
+    bound = (0.5 - c - b * rows) / np.where(a == 0, 1.0, a)  # (rows, facets)
+    lo = np.max(np.where(a < 0, bound, -np.inf), axis=1)
+    hi = np.min(np.where(a > 0, bound, np.inf), axis=1)
+    flat_ok = np.all(np.where(a == 0, b * rows + c <= 0.5, True), axis=1)
+    cols = np.arange(u0, u1, dtype=float)
+    inside = (cols >= lo[:, None]) & (cols <= hi[:, None]) & flat_ok[:, None]
     out = np.zeros_like(region)
     out[v0:v1, u0:u1] = inside
     return out

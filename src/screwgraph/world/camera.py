@@ -63,7 +63,7 @@ class SimCamera:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera_name: str = CAMERA_NAME,
                  width_px: int = 640, height_px: int = 480, depth_noise_std_at_1m_m: float = 0.0,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, shadows: bool = True):
         self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
         if self._camera_id < 0:
             raise InputError(f"the model has no camera {camera_name!r}")
@@ -77,6 +77,9 @@ class SimCamera:
         self._noise_at_1m_m, self._rng = depth_noise_std_at_1m_m, rng
         self.K = intrinsics_from_fovy(float(model.cam_fovy[self._camera_id]), width_px, height_px)
         self._renderer = mujoco.Renderer(model, height_px, width_px)
+        # Shadows cost most of a CPU render (a 4096^2 shadow map per light): 0.28 s against 0.07 s for a
+        # 320x240 colour frame, measured under load. Off is for previews (videos), not for perception.
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0  # handle sites are markers for code, not something a camera sees
 
@@ -108,6 +111,12 @@ class SimCamera:
         self._renderer.disable_segmentation_rendering()
         return RGBDFrame(rgb=rgb, depth_m=self._finish_depth(depth), K=self.K.copy(),
                          T_world_cam=self.T_world_cam(), segmentation=self._body_ids(seg))
+
+    def capture_rgb(self) -> np.ndarray:
+        """Render colour only, (h, w, 3) uint8: a third of :meth:`capture`'s cost (for videos)."""
+        self._renderer.disable_depth_rendering()
+        self._renderer.disable_segmentation_rendering()
+        return self._render().copy()
 
     def _finish_depth(self, depth: np.ndarray) -> np.ndarray:
         far_m = self._model.vis.map.zfar * self._model.stat.extent

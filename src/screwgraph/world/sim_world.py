@@ -15,8 +15,8 @@ open, and exposes
 A *front* is any (handle site, joint) pair of the model: a cabinet front ``f`` is (``f_handle``,
 ``f_joint``); a bring-your-own object's part is an :class:`ObjectFront`, named after the object, whose
 joint may be unknown (None). The truth of any hinge or slide joint comes from MuJoCo (its axis and anchor
-in the world), signed so that ``+theta`` opens: see :func:`opening_sign`. The handle site's z axis is
-taken to point out of the part towards whoever opens it; :func:`handle_z_points_into_part` catches a
+in the world), signed so that ``+theta`` opens: see :func:`~screwgraph.world.part_geometry.opening_sign`. The handle site's z axis is
+taken to point out of the part towards whoever opens it; :func:`~screwgraph.world.part_geometry.handle_z_points_into_part` catches a
 site written the other way round, and the world then uses the site's frame turned by 180 deg about its x.
 """
 
@@ -36,22 +36,12 @@ from screwgraph.synthetic import JointTruth
 from screwgraph.world.cabinet import FrontSpec
 from screwgraph.world.cabinet_mjcf import handle_layout
 from screwgraph.world.camera import SimCamera
-from screwgraph.world.objects import load_object_spec
-from screwgraph.world.scene import DEFAULT_SCENE, ROBOT_PREFIX, ObjectPlacement, SceneDescription, build_scene
+from screwgraph.world.scene import DEFAULT_SCENE, ROBOT_PREFIX, SceneDescription, build_scene
+from screwgraph.world.part_geometry import (FLIP_ABOUT_X, geom_corners_world, handle_z_points_into_part, lookup_id,
+                                            opening_sign, part_geoms, site_pose)
 from screwgraph.world.sim_robot import SimRobot
 
 PAD_GEOMS = ("pad_left", "pad_right")
-#: Where :func:`place_object_in_reach` puts a handle: this far in front of the robot base, horizontally,
-#: at a height in this range. Measured with examples/objects/door.xml and drawer.xml (no prior): both open
-#: with the handle 0.72-0.8 m away at 0.55-0.85 m high; at 0.45 m high the drawer's path leaves the arm's
-#: workspace, and at 0.65 m away a handle 0.55 m high has no pre-grasp (the elbow's range).
-PLACEMENT_REACH_M = 0.75
-PLACEMENT_HEIGHT_RANGE_M = (0.55, 0.85)
-#: The handle's motion counts as "out of the part" (sets the opening sign) when its component along the
-#: handle's z is at least this fraction of its speed; otherwise (a door sliding in its own plane) the
-#: joint's range decides.
-_NORMAL_MOTION_FRACTION = 0.2
-_FLIP_ABOUT_X = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -100,123 +90,6 @@ def T_world_base_of(desc: SceneDescription) -> np.ndarray:
     T[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
     T[:3, 3] = desc.robot_base_position_world_m
     return T
-
-
-# --- geometry of a model's parts (any MjModel with fresh kinematics) -----------------------------------
-
-
-def _site_pose(data: mujoco.MjData, site_id: int) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = data.site_xmat[site_id].reshape(3, 3)
-    T[:3, 3] = data.site_xpos[site_id]
-    return T
-
-
-def part_geoms(model: mujoco.MjModel, site_id: int) -> np.ndarray:
-    """Ids of the geoms rigidly attached to the body of ``site_id`` (the part the handle is on)."""
-    weld = model.body_weldid[model.site_bodyid[site_id]]
-    return np.flatnonzero(model.body_weldid[model.geom_bodyid] == weld)
-
-
-def _geom_corners_world(model: mujoco.MjModel, data: mujoco.MjData, geoms) -> np.ndarray:
-    """(8 n, 3) corners of the geoms' bounding boxes in the world; planes (unbounded) are left out."""
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-    corners = [data.geom_xpos[g] + (model.geom_aabb[g, :3] + signs * model.geom_aabb[g, 3:])
-               @ data.geom_xmat[g].reshape(3, 3).T
-               for g in geoms if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
-    return np.concatenate(corners) if corners else np.zeros((0, 3))
-
-
-def handle_z_points_into_part(model: mujoco.MjModel, data: mujoco.MjData, site_id: int) -> bool:
-    """Whether the site's z axis points into its part rather than out of it (the convention).
-
-    A handle stands out of its part, so the centre of the part's bounding box (panel, handle, drawer box)
-    lies behind the handle along the outward normal. A site more than 5 mm in front of that centre
-    along its own ``-z`` has its z the wrong way round; closer than that the test cannot tell.
-    """
-    corners = _geom_corners_world(model, data, part_geoms(model, site_id))
-    if len(corners) == 0:
-        return False
-    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
-    T = _site_pose(data, site_id)
-    return float((T[:3, 3] - centre) @ T[:3, 2]) < -0.005
-
-
-def opening_sign(model: mujoco.MjModel, data: mujoco.MjData, joint_id: int, T_world_handle: np.ndarray,
-                 qpos_closed: float) -> float:
-    """+1 or -1: the sign of the joint's motion that opens the part, from the closed value ``qpos_closed``.
-
-    Opening moves the handle out of the part, along the handle's z (towards the robot). Where the
-    handle's motion is nearly perpendicular to that z (a door sliding in its own plane), opening is the
-    direction in which the joint's range leaves more room (+1 for an unlimited joint). Raises InputError
-    when the chosen direction has no room at all (the site's z probably points into the part).
-    """
-    axis = np.asarray(data.xaxis[joint_id], dtype=float)
-    p = T_world_handle[:3, 3]
-    if model.jnt_type[joint_id] == mujoco.mjtJoint.mjJNT_HINGE:
-        velocity = np.cross(axis, p - data.xanchor[joint_id])
-    else:
-        velocity = axis
-    outward = float(velocity @ T_world_handle[:3, 2])
-    lo, hi = (float(v) for v in model.jnt_range[joint_id])
-    limited = bool(model.jnt_limited[joint_id])
-    if abs(outward) >= _NORMAL_MOTION_FRACTION * np.linalg.norm(velocity):
-        sign = 1.0 if outward > 0 else -1.0
-    else:
-        sign = 1.0 if not limited or hi - qpos_closed >= qpos_closed - lo else -1.0
-    room = (hi - qpos_closed) if sign > 0 else (qpos_closed - lo)
-    if limited and room <= 1e-9:
-        raise InputError(f"joint {model.joint(joint_id).name!r} cannot open: moving its handle out along the "
-                         f"site's z axis leaves its range [{lo:g}, {hi:g}] at once (closed at {qpos_closed:g}); "
-                         "check that the handle site's z points out of the part")
-    return sign
-
-
-def place_object_in_reach(path: str, handle_site: str, name: str,
-                          T_world_base: np.ndarray = np.eye(4)) -> ObjectPlacement:
-    """A placement of the object file ``path`` whose handle the arm reaches comfortably.
-
-    The object is turned about z so that its handle's z axis (out of the part, horizontally) points at
-    the robot base, and moved so that the handle is ``PLACEMENT_REACH_M`` straight in front of the base
-    (along the base's x) at its own height above the floor, clipped to ``PLACEMENT_HEIGHT_RANGE_M``: a
-    low handle lifts the object, a high one lowers it but never puts the object's lowest point below the
-    floor. A handle facing up or down keeps the object's own yaw. Raises InputError for a bad file or site.
-    """
-    model = load_object_spec(path).compile()
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    site_id = _lookup(model, mujoco.mjtObj.mjOBJ_SITE, "site", handle_site, "", model.nsite, path)
-    T_obj_handle = _site_pose(data, site_id)
-    if handle_z_points_into_part(model, data, site_id):
-        T_obj_handle[:3, :3] = T_obj_handle[:3, :3] @ _FLIP_ABOUT_X
-    z = T_obj_handle[:3, 2]
-    # Yaw in the base frame that turns the handle's horizontal z onto the base's -x (facing the robot).
-    yaw = math.pi - math.atan2(z[1], z[0]) if math.hypot(z[0], z[1]) > 0.2 else 0.0
-    c, s = math.cos(yaw), math.sin(yaw)
-    p_rotated = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ T_obj_handle[:3, 3]
-    corners = _geom_corners_world(model, data, range(model.ngeom))
-    lowest = float(corners[:, 2].min()) if len(corners) else 0.0
-    lift = float(np.clip(p_rotated[2], *PLACEMENT_HEIGHT_RANGE_M)) - p_rotated[2]
-    lift = max(lift, -lowest) if lift < 0 else lift
-    R_world_base = T_world_base[:3, :3]
-    position = T_world_base[:3, 3] + R_world_base @ [PLACEMENT_REACH_M - p_rotated[0], -p_rotated[1], 0.0]
-    position[2] = lift  # heights are above the floor, wherever the base stands
-    yaw_deg = math.degrees(math.atan2(R_world_base[1, 0], R_world_base[0, 0]) + yaw)
-    yaw_deg = 180.0 - (180.0 - yaw_deg) % 360.0  # in (-180, 180]
-    # Rounded for a readable --object-pose; "+ 0.0" turns -0.0 into 0.0.
-    position_world_m = tuple(round(float(v), 4) + 0.0 for v in position)
-    return ObjectPlacement(path=str(path), name=name, position_world_m=position_world_m,
-                           yaw_deg=round(yaw_deg, 3) + 0.0)
-
-
-def _lookup(model, obj_type, word: str, name: str, prefix: str, count: int, source: str | None) -> int:
-    """Id of ``prefix + name``; InputError listing the names under ``prefix`` (the file's names) if none."""
-    found = mujoco.mj_name2id(model, obj_type, prefix + name)
-    if found >= 0:
-        return found
-    names = [mujoco.mj_id2name(model, obj_type, i) or "" for i in range(count)]
-    listing = ", ".join(n[len(prefix):] for n in names if n and n.startswith(prefix)) or "(none)"
-    raise InputError(f"unknown {word} {name!r}; {word}s in the file: {listing}", source=source)
 
 
 class SimWorld:
@@ -268,7 +141,7 @@ class SimWorld:
             names = ", ".join(o.name for o in self.desc.objects) or "(none)"
             raise InputError(f"unknown object {obj.object_name!r}; objects in the scene: {names}")
         model, prefix, source = self.model, placement.name + "/", placement.path
-        site_id = _lookup(model, mujoco.mjtObj.mjOBJ_SITE, "site", obj.handle_site, prefix, model.nsite, source)
+        site_id = lookup_id(model, mujoco.mjtObj.mjOBJ_SITE, "site", obj.handle_site, prefix, model.nsite, source)
         if model.body_weldid[model.site_bodyid[site_id]] == 0:
             raise InputError(f"site {obj.handle_site!r} is on a part that cannot move (no joint between it and "
                              "the world); give the site of a handle on a door, drawer or lid", source=source)
@@ -276,7 +149,7 @@ class SimWorld:
         geoms = self._geoms_holding(site_id)
         if obj.joint is None:
             return _Front("unknown", site_id, None, geoms, flip, source=source)
-        joint_id = _lookup(model, mujoco.mjtObj.mjOBJ_JOINT, "joint", obj.joint, prefix, model.njnt, source)
+        joint_id = lookup_id(model, mujoco.mjtObj.mjOBJ_JOINT, "joint", obj.joint, prefix, model.njnt, source)
         kind = {mujoco.mjtJoint.mjJNT_HINGE: "hinge", mujoco.mjtJoint.mjJNT_SLIDE: "slide"}.get(
             mujoco.mjtJoint(model.jnt_type[joint_id]))
         if kind is None:
@@ -286,9 +159,9 @@ class SimWorld:
             raise InputError(f"joint {obj.joint!r} does not move site {obj.handle_site!r} (the site's body is not "
                              "below the joint's body)", source=source)
         closed = float(model.qpos0[model.jnt_qposadr[joint_id]])
-        T_handle = _site_pose(self.data, site_id)
+        T_handle = site_pose(self.data, site_id)
         if flip:
-            T_handle[:3, :3] = T_handle[:3, :3] @ _FLIP_ABOUT_X
+            T_handle[:3, :3] = T_handle[:3, :3] @ FLIP_ABOUT_X
         sign = opening_sign(model, self.data, joint_id, T_handle, closed)
         return _Front(kind, site_id, joint_id, geoms, flip, sign, closed, source)
 
@@ -370,9 +243,9 @@ class SimWorld:
     def handle_pose_world(self, front: str) -> np.ndarray:
         """4x4 pose of the front's handle site now: z out of the part (towards the robot), x along the bar."""
         f = self._front(front)
-        T = _site_pose(self.data, f.site_id)
+        T = site_pose(self.data, f.site_id)
         if f.flip_handle:
-            T[:3, :3] = T[:3, :3] @ _FLIP_ABOUT_X
+            T[:3, :3] = T[:3, :3] @ FLIP_ABOUT_X
         return T
 
     def _known_joint(self, front: str) -> _Front:
@@ -427,7 +300,7 @@ class SimWorld:
             n, up = T[:3, 2], np.array([0.0, 0.0, 1.0]) - T[2, 2] * T[:3, 2]
             up = up if np.linalg.norm(up) > 1e-6 else T[:3, 0] - (T[:3, 0] @ n) * n
             right = np.cross(up, n) / np.linalg.norm(np.cross(up, n))
-            across = (_geom_corners_world(self.model, self.data, part_geoms(self.model, f.site_id)) - T[:3, 3]) @ right
+            across = (geom_corners_world(self.model, self.data, part_geoms(self.model, f.site_id)) - T[:3, 3]) @ right
             return max(0.02, -float(across.min(initial=0.0))), max(0.02, float(across.max(initial=0.0)))
         spec = self.front_spec(front)
         (right, _), _ = handle_layout(spec)
@@ -435,7 +308,7 @@ class SimWorld:
 
     def tcp_pose_world(self) -> np.ndarray:
         """The simulator's TCP site pose (ground truth, for checks)."""
-        return _site_pose(self.data, self._tcp_site)
+        return site_pose(self.data, self._tcp_site)
 
     def grasp_check(self, front: str) -> GraspCheck:
         """TCP-to-handle distance and which finger pads touch the handle, from the simulator's contacts.
