@@ -239,7 +239,7 @@ def test_bad_clicks_raise_perception_errors_that_say_what_was_wrong(default_view
         segment_click(frame, 2, 2)
     floor = (600, 450)
     assert frame.segmentation[floor[1], floor[0]] == -1 and frame.depth_m[floor[1], floor[0]] > 0
-    with pytest.raises(PerceptionError, match=r"horizontal surface \(floor or table top"):
+    with pytest.raises(PerceptionError, match=r"horizontal surface \(the floor: 0.00 m high"):
         segment_click(frame, *floor)
     with pytest.raises(PerceptionError, match=r"on the background \(segmentation id -1\)"):
         segment_click(frame, *floor, backend="oracle")
@@ -420,3 +420,23 @@ def test_revolute_jacobian_matches_numerical_derivatives():
 
         numerical = np.column_stack([(residual(h) - residual(-h)) / 2e-6 for h in 1e-6 * np.eye(5)])
         assert np.abs(J.reshape(-1, 5) - numerical).max() < 1e-6 * max(1.0, np.abs(omega).max())
+
+
+def _looking_down_at_a_plane(height_m: float):
+    """A 64 x 48 frame of a camera 1 m above a horizontal plane at ``height_m``, looking straight down."""
+    from screwgraph.robot_interface import RGBDFrame
+
+    K = np.array([[60.0, 0.0, 32.0], [0.0, 60.0, 24.0], [0.0, 0.0, 1.0]])
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = np.diag([1.0, -1.0, -1.0])  # optical axis (z) pointing down
+    T_world_cam[2, 3] = height_m + 1.0
+    rgb = np.full((48, 64, 3), 180, np.uint8)
+    return RGBDFrame(rgb, np.ones((48, 64)), K, T_world_cam, None)
+
+
+def test_only_a_low_horizontal_plane_is_refused_as_the_floor():
+    with pytest.raises(PerceptionError, match=r"horizontal surface \(the floor: 0.05 m high"):
+        segment_click(_looking_down_at_a_plane(0.05), 32, 24)
+    # An oven door or flap opened towards horizontal, 0.5 m up, is a part to click on.
+    mask = segment_click(_looking_down_at_a_plane(0.5), 32, 24).mask
+    assert mask.sum() > 0.9 * mask.size

@@ -35,7 +35,7 @@ The stages, each timed (:attr:`VisionPrior.timings_s`, seconds of wall time):
    (:func:`~screwgraph.perception.affordance_prior.prior_from_flow`, its default method unless one is
    given), moved into the world frame with ``T_world_cam``.
 
-A click that cannot give a prior (outside the image, on the background or a horizontal surface, on a
+A click that cannot give a prior (outside the image, on the background or the floor, on a
 pixel without depth, a mask that is empty, flow without motion) does not raise: the result has
 ``prior = None`` and a one-line ``failure`` (the :class:`~screwgraph.perception.PerceptionError`
 message), so that the caller runs without a prior. Bad arguments (an unknown backend or method, a frame
