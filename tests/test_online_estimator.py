@@ -297,3 +297,26 @@ def test_slip_does_not_flip_converged_type(seed, max_resolve):
     final = est.estimate()
     assert final.joint_type is JointType.REVOLUTE
     assert _similarity(final.twist_world, truth) > 0.99
+
+
+def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
+    """iSAM2 raises on an indeterminate linear system; the estimator re-solves instead of crashing."""
+    rng = np.random.default_rng(4)
+    truth = sample_door(rng)
+    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=10))
+    thetas = iter(np.linspace(0.0, np.deg2rad(30.0), 400))
+    while est.n_measurements < 20:
+        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+
+    class Indeterminate:
+        def update(self, *args):
+            raise RuntimeError("Indeterminate linear system detected while working near variable x0")
+
+    for state in est._states.values():
+        state.isam = Indeterminate()
+    resolves = est.batch_resolves
+    while est.n_measurements < 21:
+        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+    assert est.batch_resolves == resolves + 1
+    assert all(not isinstance(s.isam, Indeterminate) for s in est._states.values())
+    assert np.all(np.isfinite(est.twist_world()))

@@ -9,7 +9,8 @@ Usage:
 Per joint model (revolute, prismatic) the estimator keeps one iSAM2 instance. Each selected
 measurement adds its kinematic and articulation factors with initial values predicted by the current
 estimate (warm start) and runs one incremental update of the currently chosen model; the other model
-catches up with all its pending measurements in one update when the type is next re-selected. While the graph is small, and whenever it has
+catches up with its pending measurements, in steps of n / 100 (at least one), when the type is next
+re-selected. While the graph is small, and whenever it has
 grown by ``resolve_growth`` since the last time, every model is re-solved in batch from the
 closed-form starts plus the current estimate, and iSAM2 is rebuilt from that solution: the early,
 short-arc estimates are the ones most likely to sit in a poor local minimum, and the geometric
@@ -75,6 +76,8 @@ class OnlineConfig:
 
 #: Extra iSAM2 iterations after a model catches up with several pending measurements at once.
 CATCH_UP_ITERATIONS = 2
+#: A model catches up in steps of n / this many measurements (at least one): see ``_catch_up``.
+CATCH_UP_STEPS_PER_N = 100
 
 
 class _ModelState:
@@ -119,7 +122,12 @@ class _ModelState:
         return self._full
 
     def add(self, trajectory: Trajectory, indices: list[int]) -> bool:
-        """One incremental update with measurements ``indices`` (the next ones, in order); False if non-finite."""
+        """One incremental update with measurements ``indices`` (the next ones, in order).
+
+        False if the update failed (a non-finite solution, or an indeterminate linear system, which
+        iSAM2 raises when a lagging model's linearisation has gone bad): the caller then re-solves in
+        batch, which rebuilds every iSAM2 instance.
+        """
         xi_ref, T_world_ref = self.twist_and_ref()
         thetas = _project_new(trajectory, indices, T_world_ref, xi_ref)
         new_values, previous = gtsam.Values(), self.last_theta()
@@ -127,10 +135,13 @@ class _ModelState:
             previous = _continue_angle(float(theta), previous, self.model, xi_ref)
             ag.insert_measurement_values(new_values, self.settings, trajectory, k, T_world_ref, xi_ref, previous)
         factors = ag.data_factors(self.model, self.settings, trajectory, indices)
-        self.isam.update(factors, new_values)
-        # A catch-up of several measurements moves the solution further than one Gauss-Newton step.
-        for _ in range(CATCH_UP_ITERATIONS if len(indices) > 1 else 0):
-            self.isam.update()
+        try:
+            self.isam.update(factors, new_values)
+            # A catch-up of several measurements moves the solution further than one Gauss-Newton step.
+            for _ in range(CATCH_UP_ITERATIONS if len(indices) > 1 else 0):
+                self.isam.update()
+        except RuntimeError:  # gtsam's IndeterminateLinearSystemException: the caller re-solves in batch
+            return False
         latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(indices[-1])])
         xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
         if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
@@ -278,9 +289,16 @@ class OnlineArticulationEstimator:
 
     def _catch_up(self, states, k: int) -> bool:
         trajectory = self.trajectory()
+        # In small steps: each step's new angles are projected from a twist that has seen the steps
+        # before. One burst projected from a stale twist put angles on the wrong branch (measured in the
+        # closed loop: a door's revolute model, lagging while prismatic was chosen, ended 50 to 1e6 times
+        # worse than the data, and the door was followed along its chord). Steps grow with n (n / 100
+        # measurements), where the twist is settled, to bound the time a selection takes.
+        step = max(1, (k + 1) // CATCH_UP_STEPS_PER_N)
         for state in states:
-            if state.n <= k and not state.add(trajectory, list(range(state.n, k + 1))):
-                return False
+            while state.n <= k:
+                if not state.add(trajectory, list(range(state.n, min(state.n + step, k + 1)))):
+                    return False
         return True
 
     def solve_batch(self) -> ArticulationEstimate:
