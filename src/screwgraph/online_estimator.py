@@ -121,12 +121,13 @@ class _ModelState:
             self._full = self.isam.calculateBestEstimate()
         return self._full
 
-    def add(self, trajectory: Trajectory, indices: list[int]) -> bool:
+    def add(self, trajectory: Trajectory, indices: list[int], iterations: int | None = None) -> bool:
         """One incremental update with measurements ``indices`` (the next ones, in order).
 
         False if the update failed (a non-finite solution, or an indeterminate linear system, which
         iSAM2 raises when a lagging model's linearisation has gone bad): the caller then re-solves in
-        batch, which rebuilds every iSAM2 instance.
+        batch, which rebuilds every iSAM2 instance. ``iterations``: extra iSAM2 iterations after the
+        update (default: ``CATCH_UP_ITERATIONS`` for several measurements, none for one).
         """
         xi_ref, T_world_ref = self.twist_and_ref()
         thetas = _project_new(trajectory, indices, T_world_ref, xi_ref)
@@ -138,7 +139,8 @@ class _ModelState:
         try:
             self.isam.update(factors, new_values)
             # A catch-up of several measurements moves the solution further than one Gauss-Newton step.
-            for _ in range(CATCH_UP_ITERATIONS if len(indices) > 1 else 0):
+            extra = (CATCH_UP_ITERATIONS if len(indices) > 1 else 0) if iterations is None else iterations
+            for _ in range(extra):
                 self.isam.update()
         except RuntimeError:  # gtsam's IndeterminateLinearSystemException: the caller re-solves in batch
             return False
@@ -293,11 +295,14 @@ class OnlineArticulationEstimator:
         # before. One burst projected from a stale twist put angles on the wrong branch (measured in the
         # closed loop: a door's revolute model, lagging while prismatic was chosen, ended 50 to 1e6 times
         # worse than the data, and the door was followed along its chord). Steps grow with n (n / 100
-        # measurements), where the twist is settled, to bound the time a selection takes.
+        # measurements), where the twist is settled, to bound the time a selection takes; only the last
+        # step gets the extra iterations of a multi-measurement update.
         step = max(1, (k + 1) // CATCH_UP_STEPS_PER_N)
         for state in states:
             while state.n <= k:
-                if not state.add(trajectory, list(range(state.n, min(state.n + step, k + 1)))):
+                last = state.n + step > k
+                indices = list(range(state.n, min(state.n + step, k + 1)))
+                if not state.add(trajectory, indices, CATCH_UP_ITERATIONS if last and len(indices) > 1 else 0):
                     return False
         return True
 
