@@ -37,9 +37,9 @@ DEFAULT_KINDS = ("left", "right", "drawer", "top", "bottom", "slider")
 X_SHIFT_M, X_JITTER_M, Y_JITTER_M, YAW_JITTER_DEG = 0.0, 0.04, 0.05, 8.0
 
 
-#: ``side`` is the default: measured with the wrong prior over 24 trials before the grasp-planning fix,
-#: hinged doors and drawers opened 16/20 with it and 12/20 with ``facing`` (most ``facing`` failures
-#: were grasps reported unreachable before the approach, which that fix addressed; not re-measured).
+#: ``side`` is the default: measured with the wrong prior over 24 trials (seed 0), hinged doors and drawers
+#: open 19/20 with it and 16/20 with ``facing``, where bottom flaps pulled down towards the base straight
+#: behind them leave the arm's elbow range (docs/simulation.md).
 PLACEMENTS = ("side", "facing")
 
 
