@@ -54,6 +54,26 @@ def test_summary_counts_successes_failures_and_wrong_priors():
     assert "| left | 1/2 |" in table and "unreachable 1" in table
 
 
+def test_the_outcome_picture_draws_one_bar_per_kind(tmp_path):
+    from matplotlib import image
+
+    from screwgraph.experiments.full_system_report import plot_outcomes
+
+    def record(kind, success, failure=None):
+        return {"kind": kind, "success": success, "failure": failure, "prior_wrong": True, "joint_type_est": "revolute",
+                "joint_type_true": "revolute", "tangent_similarity": 1.0, "limit_violations": 0,
+                "velocity_violations": 0, "sim_time_s": 10.0, "wall_time_s": 3.0}
+
+    s = summarise([record("left", True), record("bottom", False, "unreachable"), record("slider", True)])
+    path = plot_outcomes({"prior": "wrong", "seed": 0, "placement": "side", "summary": s}, tmp_path / "outcomes.png")
+    picture = image.imread(path)
+    assert picture.shape[0] > 150 and picture.shape[1] > 500
+    # The success green and the unreachable orange are both drawn.
+    rgb = (picture[..., :3] * 255).round().astype(int).reshape(-1, 3)
+    colours = {tuple(c) for c in rgb}
+    assert (0x2e, 0x8b, 0x57) in colours and (0xd9, 0x5f, 0x02) in colours
+
+
 def test_network_priors_are_counted_wrong_only_when_measured_wrong_and_vision_failures_apart():
     def record(kind, success, prior_wrong, vision_failure=None):
         return {"kind": kind, "success": success, "failure": None if success else "stopped_short",

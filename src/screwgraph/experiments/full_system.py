@@ -11,7 +11,7 @@ and a simulated click on the target's handle). The table counts successes per ki
 how often the starting guess was of the wrong type, and how often the robot succeeded although it was.
 ``wrong`` is wrong by construction; a ``network`` prior's type is compared with the truth (measured),
 and when the vision step fails the trial runs without a prior (counted as ``vision failed``, not as
-wrong). Writes ``results.json`` and ``results.md`` into ``--out``.
+wrong). Writes ``results.json``, ``results.md`` and ``results.png`` (successes and failures per kind) into ``--out``.
 """
 
 from __future__ import annotations
@@ -196,6 +196,9 @@ def run_from_args(args) -> int:
     (out / "results.json").write_text(json.dumps(results, indent=1))
     table = markdown_table(results)
     (out / "results.md").write_text(table)
+    from screwgraph.experiments.full_system_report import plot_outcomes
+
+    plot_outcomes(results, out / "results.png")
     print(table)
-    print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {out / 'results.png'}")
     return 0
