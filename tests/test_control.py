@@ -503,6 +503,15 @@ def test_stopping_on_a_chord_re_solves_once_and_opens_on_when_the_type_changes()
     assert estimator.resolves == 1
 
 
+def test_no_re_solve_when_the_schedule_finishes_by_closing_the_front_again():
+    chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    estimator = _FakeEstimator(JointType.PRISMATIC, JointType.REVOLUTE)
+    controller = _stopping_controller(estimator, chord)
+    controller.config = OpeningConfig(close_after_opening=True)
+    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert estimator.resolves == 0 and controller._schedule.direction == 0
+
+
 def test_stopping_keeps_stopping_when_the_re_solve_agrees_or_the_estimate_fits_the_path():
     chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     agreeing = _FakeEstimator(JointType.PRISMATIC, JointType.PRISMATIC)

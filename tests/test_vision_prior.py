@@ -201,6 +201,16 @@ def test_bad_arguments_raise_input_error(default_world):
         vision_prior(frame, (300, 300), backend="magic")
     with pytest.raises(InputError, match="n_subsets"):
         vision_prior(frame, (300, 300), n_subsets=0)
+    # An unknown fit method is refused before any stage runs, even for a click that would fail.
+    with pytest.raises(InputError, match="unknown affordance fit method 'magic'"):
+        vision_prior(frame, (5, 5), method="magic")
+    h, w = frame.depth_m.shape
+    with pytest.raises(InputError, match=f"colour image must be \\({h}, {w}, 3\\)"):
+        vision_prior(replace(frame, rgb=frame.rgb[: h // 2]), (300, 300))
+    with pytest.raises(InputError, match="depth image must be 2-D"):
+        vision_prior(replace(frame, depth_m=frame.depth_m[..., None]), (300, 300))
+    with pytest.raises(InputError, match="segmentation must be"):
+        vision_prior(replace(frame, segmentation=frame.segmentation[:, : w // 2]), (300, 300))
 
 
 # --- the prior source in trials ----------------------------------------------------------------------
@@ -274,6 +284,17 @@ def test_bad_click_or_front_exits_2_with_one_line(capsys, argv):
     lines = captured.err.strip().splitlines()
     assert captured.out == "" and len(lines) == 1 and lines[0].startswith("screwgraph: error: ")
     assert "--click" in lines[0] or "--front" in lines[0]
+
+
+def test_demo_refuses_a_bad_out_folder_or_video_path_before_any_work(tmp_path, capsys):
+    occupied = tmp_path / "a_file"
+    occupied.write_text("not a folder")
+    for argv, words in ((["demo", "--out", str(occupied)], "--out"),
+                        (["demo", "--click", "5,5", "--video", str(tmp_path / "x.mp4")], "--video")):
+        assert main(argv) == 2
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("screwgraph: error: ") and words in lines[0], lines
 
 
 def test_demo_writes_its_pictures_and_summaries(tmp_path, capsys):

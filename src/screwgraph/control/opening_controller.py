@@ -317,7 +317,8 @@ class OpeningController:
     # --- exploration ------------------------------------------------------------------------------
 
     def _type_changes_on_resolve(self, t: float) -> bool:
-        """Before stopping at the schedule's limit, check once that the estimate explains the path.
+        """Before stopping at the end of the opening (the schedule's limit or an end stop), check once that
+        the estimate explains the path.
 
         A prismatic estimate of a door's arc runs its schedule to ``open_limit_m`` along the chord and
         stops short of the opening (measured: a right door at 59 deg of 60 with its revolute iSAM2 in a
@@ -328,7 +329,8 @@ class OpeningController:
         re-solve of a revolute estimate that missed by 2.3 mm once returned prismatic, measured on a
         right door with the wrong prior.)
         """
-        if self._verified_stop or not self.config.resolve_on_mismatch:
+        # With close_after_opening the schedule finishes when the front is closed again: nothing to check.
+        if self._verified_stop or not self.config.resolve_on_mismatch or self.config.close_after_opening:
             return False
         self._verified_stop = True
         before = self.estimator.estimate(covariance=False)

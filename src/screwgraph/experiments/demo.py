@@ -25,8 +25,9 @@ Writes into ``--out`` (default ``results/demo``): ``camera.png`` (the camera ima
 ``mask.png`` (the mask over the image), ``flow.png`` (the predicted flow as arrows and the prior's axis,
 projected into the image), ``estimate.png`` (the estimate over time), ``summary.json`` and
 ``summary.md``; with ``--video PATH.gif`` also the GIF. A click that gives no prior (the background, no
-depth, an empty mask) prints one line and the demo goes on without a prior (``mask.png`` and
-``flow.png`` are then not written). Progress goes to stderr.
+depth, an empty mask) prints one line and the demo goes on without a prior (without a mask,
+``mask.png`` and ``flow.png`` are not written; with a mask but no fit, they show the mask and the flow
+without an axis). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -107,6 +108,13 @@ def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_
     names = DEFAULT_SCENE.front_names()
     if front is not None and front not in names:
         raise InputError(f"--front {front!r} is not a front of the built-in scene; fronts: {', '.join(names)}")
+    if video is not None and Path(video).suffix.lower() != ".gif":
+        raise InputError(f"--video writes an animated GIF; give a path ending in .gif, not {video!r}")
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError(f"--out {str(out)!r} cannot be made a folder: {error.strerror or error}") from None
     if front is None and click_uv is not None:
         front = front_under_click(DEFAULT_SCENE, click_uv)
         if front is None:
@@ -114,12 +122,8 @@ def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_
             progress(f"the click ({click_uv[0]:g}, {click_uv[1]:g}) is on none of the fronts; the robot opens "
                      f"{front}")
     front = front or DEFAULT_FRONT
-    if video is not None and Path(video).suffix.lower() != ".gif":
-        raise InputError(f"--video writes an animated GIF; give a path ending in .gif, not {video!r}")
     config = TrialConfig(scene=DEFAULT_SCENE, front=front, prior="network", click_uv=click_uv, seed=seed,
                          time_limit_s=time_limit_s, frame_rate_hz=VIDEO_FPS)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     frames, seen = [], {}
 
     def on_frame(world, t: float) -> None:
