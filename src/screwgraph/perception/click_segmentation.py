@@ -44,8 +44,8 @@ from scipy.spatial import ConvexHull, QhullError
 
 from screwgraph.errors import InputError
 from screwgraph.perception import PerceptionError
-from screwgraph.perception.point_cloud import (Plane, depth_noise_m, fit_plane, organized_points_cam, pixel_of,
-                                              pixels_from_points_cam, rays_cam_from_pixels)
+from screwgraph.perception.point_cloud import (Plane, depth_noise_m, fit_plane, normals_cam, organized_points_cam,
+                                              pixel_of, pixels_from_points_cam, rays_cam_from_pixels)
 from screwgraph.robot_interface import RGBDFrame
 
 BACKENDS = ("geometric", "oracle", "sam")
@@ -158,7 +158,7 @@ def _geometric_mask(frame, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
     seed_box = _padded((window[0].start, window[0].stop, window[1].start, window[1].stop), 3 * step_px + 2, h, w)
     seed = _Crop(frame, seed_box)
     seed_points = seed.points()
-    seed_normals = _normals(seed_points, step_px)
+    seed_normals = normals_cam(seed_points, step_px)
     click_cam = seed_points[vi - seed_box[0], ui - seed_box[2]]
     plane, tolerance = _seed_plane(seed_points, seed_normals, seed.local(window), click_cam, sigma_m, cfg, where)
     _refuse_floor(frame, plane, click_cam, cfg, where)
@@ -200,7 +200,7 @@ class _Crop:
 def _grow_in_crop(crop: _Crop, step_px, plane, tolerance, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
     """The region growing of the module docstring on one crop (click ``(ui, vi)`` in crop pixels)."""
     points = crop.points()
-    normals = _normals(points, step_px)
+    normals = normals_cam(points, step_px)
     grooves = _colour_grooves(crop.rgb, cfg) if cfg.use_colour_grooves else np.zeros(crop.depth_m.shape, bool)
     for _ in range(2):  # grow, refit the plane to the region, grow again with the refined plane
         candidates = _without_specks(_on_plane(points, normals, plane, tolerance, cfg), cfg) & ~grooves
@@ -330,26 +330,6 @@ def _refuse_floor(frame, plane: Plane, click_cam: np.ndarray, cfg, where: str) -
     if tilt_deg < cfg.horizontal_tolerance_deg and height_m < cfg.floor_height_m:
         raise PerceptionError(f"{where} is on a horizontal surface (the floor: {height_m:.2f} m high, normal "
                               f"{tilt_deg:.0f} deg from vertical), not on a door or drawer front")
-
-
-def _normals(points: np.ndarray, step_px: int) -> np.ndarray:
-    """:func:`~screwgraph.perception.point_cloud.normals_cam` in single precision (twice as fast; normals
-    are only compared with a 25 deg tolerance)."""
-    s = step_px
-    p = points.astype(np.float32)
-    h, w, _ = p.shape
-    du = np.full((3, h, w), np.nan, np.float32)
-    dv = np.full((3, h, w), np.nan, np.float32)
-    du[:, :, s:-s] = np.moveaxis(p[:, 2 * s:] - p[:, :-2 * s], -1, 0)
-    dv[:, s:-s] = np.moveaxis(p[2 * s:] - p[:-2 * s], -1, 0)
-    n = np.stack([dv[1] * du[2] - dv[2] * du[1], dv[2] * du[0] - dv[0] * du[2], dv[0] * du[1] - dv[1] * du[0]])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.sqrt(np.sum(n * n, axis=0))
-    n = np.nan_to_num(n, nan=0.0, posinf=0.0, neginf=0.0)
-    n = ndimage.uniform_filter(n, size=(1, 4 * s + 1, 4 * s + 1))
-    norm = np.sqrt(np.sum(n * n, axis=0))
-    out = np.where(norm > 0.5, n / np.maximum(norm, 1e-12), 0.0)
-    return np.moveaxis(out, 0, -1)
 
 
 def _colour_grooves(rgb: np.ndarray, cfg) -> np.ndarray:

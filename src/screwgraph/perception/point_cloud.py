@@ -68,21 +68,27 @@ def normals_cam(points: np.ndarray, step_px: int = 1) -> np.ndarray:
     """Unit normals ``(h, w, 3)`` of an organized cloud, towards the camera; zero where undefined.
 
     From central differences over ``step_px`` pixels (longer for noisy depth), averaged over a square of
-    ``4 step_px + 1`` pixels.
+    ``4 step_px + 1`` pixels. Computed in single precision, channel by channel (twice as fast as double:
+    the segmentation compares normals only with a 25 deg tolerance).
     """
     s = step_px
-    du = np.full_like(points, np.nan)
-    dv = np.full_like(points, np.nan)
-    du[:, s:-s] = points[:, 2 * s:] - points[:, :-2 * s]
-    dv[s:-s] = points[2 * s:] - points[:-2 * s]
-    n = np.cross(dv, du)  # (y down) x (x right) = -z: towards the camera
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.nan_to_num(n)
+    p = np.asarray(points).astype(np.float32)
+    h, w, _ = p.shape
+    du = np.full((3, h, w), np.nan, np.float32)
+    dv = np.full((3, h, w), np.nan, np.float32)
+    du[:, :, s:-s] = np.moveaxis(p[:, 2 * s:] - p[:, :-2 * s], -1, 0)
+    dv[:, s:-s] = np.moveaxis(p[2 * s:] - p[:-2 * s], -1, 0)
+    # (y down) x (x right) = -z: towards the camera.
+    n = np.stack([dv[1] * du[2] - dv[2] * du[1], dv[2] * du[0] - dv[0] * du[2], dv[0] * du[1] - dv[1] * du[0]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.sqrt(np.sum(n * n, axis=0))
+    n = np.nan_to_num(n, nan=0.0, posinf=0.0, neginf=0.0)
     # Averaging unit normals (not raw cross products) keeps a one-pixel depth step from tilting its
     # neighbours' normals by more than a few degrees.
-    n = ndimage.uniform_filter(n, size=(4 * s + 1, 4 * s + 1, 1))
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    return np.where(norm > 0.5, n / np.maximum(norm, 1e-12), 0.0)
+    n = ndimage.uniform_filter(n, size=(1, 4 * s + 1, 4 * s + 1))
+    norm = np.sqrt(np.sum(n * n, axis=0))
+    out = np.where(norm > 0.5, n / np.maximum(norm, 1e-12), 0.0)
+    return np.moveaxis(out, 0, -1)
 
 
 def depth_noise_m(depth_m: np.ndarray) -> float:
