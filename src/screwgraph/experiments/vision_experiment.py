@@ -135,15 +135,16 @@ def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> 
     record["mask_iou"] = (float((result.mask & oracle).sum() / max((result.mask | oracle).sum(), 1))
                           if result.mask is not None else 0.0)
     record["failure"] = result.failure
+    record["mask_failed"] = result.mask is None
     record["methods"] = {m: None for m in METHODS}
-    if result.failure is not None:
+    if result.flow_cam is None:  # no mask, or no points to run the network on
         return record
     score = flow_score(result.flow_cam, true_flow_of_points(view, result.points_cam))
     record["flow"] = asdict(score)
     grasp_world = transform_points(view.frame.T_world_cam, result.grasp_point_cam[None])[0]
     for method in METHODS:
         try:
-            fit = result.fit if method == METHODS[0] else prior_from_flow(
+            fit = result.fit if method == METHODS[0] and result.fit is not None else prior_from_flow(
                 result.points_cam, result.flow_cam, view.frame.T_world_cam, result.grasp_point_cam, method=method)
         except PerceptionError as error:
             record["methods"][method] = {"failure": str(error)}
@@ -176,7 +177,7 @@ def summarise(records: list[dict], rows) -> dict:
 
     flows = [FlowScore(**r["flow"]) for r in rows if r.get("flow")]
     cos = _finite(f.cosine_mean for f in flows)
-    out = {"n": len(rows), "failures": sum(r["failure"] is not None for r in rows),
+    out = {"n": len(rows), "failures": sum(bool(r.get("mask_failed", r["failure"] is not None)) for r in rows),
            "mask_iou_median": float(np.median([r["mask_iou"] for r in rows])) if rows else math.nan,
            "flow_cosine_mean": float(cos.mean()) if len(cos) else math.nan,
            "flow_rmse": pooled_rmse(flows), "methods": {}}
@@ -271,7 +272,8 @@ def markdown(results: dict) -> str:
              f"{results['n_views']} views ({cfg['views']['views_per_kind']} per kind) of cabinets of stream "
              f"{cfg['views']['seed']} (the network trained on stream {results['network_train_seed']}); "
              f"visible: open >= {cfg['visible_deg']:g} deg or >= {100 * cfg['visible_m']:g} cm. Accuracies with "
-             f"95 % Wilson intervals; a view whose mask failed counts as wrong. Axis errors over the views "
+             f"95 % Wilson intervals; a view without a prior (no mask, or a failed fit) counts as wrong. Axis "
+             f"errors over the views "
              f"whose type is right. {results['wall_time_s']:.0f} s.", "",
              "## Flow network (moving points) and mask", "",
              "| kind | group | views | mask IoU (median) | flow cosine | flow RMSE | mask failures |",
