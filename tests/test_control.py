@@ -524,3 +524,20 @@ def test_stopping_keeps_stopping_when_the_re_solve_agrees_or_the_estimate_fits_t
     controller = _stopping_controller(fitting, hinge)
     assert not OpeningController._type_changes_on_resolve(controller, 5.0)
     assert fitting.resolves == 0
+
+
+def test_ik_solve_reaches_a_far_grasp_that_the_posture_task_alone_leaves_short():
+    """The posture task pulls a converged solution ~0.3 mm off a grasp far from home; solve polishes it."""
+    T_handle = np.array([[-0.042, 0.0, -0.999, 0.756], [-0.999, 0.0, 0.042, 0.212], [0.0, 1.0, 0.0, 0.947],
+                         [0.0, 0.0, 0.0, 1.0]])
+    T_handle[:3, :3] = np.linalg.qr(T_handle[:3, :3])[0] * np.sign(np.diag(np.linalg.qr(T_handle[:3, :3])[1]))
+    ik = DifferentialIK(RobotKinematics())
+    T_grasp = grasp_candidates(T_handle)[0]
+    q = HOME_Q_RAD.copy()
+    for _ in range(800):  # the posture task throughout, as solve did before
+        q = ik.step(q, T_grasp, 0.01)
+    stuck, _ = pose_error(ik.kinematics.T_world_grasp(q), T_grasp)
+    assert stuck > 2e-4  # the premise: short of solve's tolerance
+    q_solved, ok = ik.solve(HOME_Q_RAD, T_grasp, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
+    assert ok and pose_error(ik.kinematics.T_world_grasp(q_solved), T_grasp)[0] <= 2e-4
+    assert np.all(q_solved >= JOINT_LIMITS.lower_rad) and np.all(q_solved <= JOINT_LIMITS.upper_rad)

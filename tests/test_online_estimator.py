@@ -320,3 +320,24 @@ def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
     assert est.batch_resolves == resolves + 1
     assert all(not isinstance(s.isam, Indeterminate) for s in est._states.values())
     assert np.all(np.isfinite(est.twist_world()))
+
+
+def test_the_lagging_model_catches_up_in_steps_of_n_over_100_with_extra_iterations_only_at_the_end():
+    rng = np.random.default_rng(5)
+    truth = sample_door(rng)
+    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=10))
+    thetas = iter(np.linspace(0.0, np.deg2rad(80.0), 2000))
+    while est.n_measurements < 250:
+        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+    lagging = [s for m, s in est._states.items() if m != est._chosen]
+    assert len(lagging) == 1 and lagging[0].n < est.n_measurements - 1  # the premise: it lags
+    state, calls = lagging[0], []
+    add = state.add
+    state.add = lambda trajectory, indices, iterations=None: calls.append((list(indices), iterations)) or add(
+        trajectory, indices, iterations)
+    k = est.n_measurements - 1
+    assert est._catch_up([state], k) and state.n == k + 1
+    step = (k + 1) // 100
+    assert step == 2 and all(len(ix) <= step for ix, _ in calls)
+    assert [j for ix, _ in calls for j in ix] == list(range(calls[0][0][0], k + 1))  # every pending one, in order
+    assert all(it == 0 for _, it in calls[:-1]) and calls[-1][1] == (2 if len(calls[-1][0]) > 1 else 0)
