@@ -15,6 +15,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from screwgraph.errors import InputError
+
 
 @dataclass(frozen=True)
 class JointLimits:
@@ -76,6 +78,21 @@ class RGBDFrame:
     K: np.ndarray  # (3, 3) intrinsics, pixels
     T_world_cam: np.ndarray  # (4, 4), OpenCV camera convention
     segmentation: np.ndarray | None = None  # (h, w) int32
+
+    def __post_init__(self):
+        """InputError unless the images and the intrinsics have consistent shapes."""
+        depth = np.asarray(self.depth_m)
+        if depth.ndim != 2:
+            raise InputError(f"the frame's depth image must be 2-D (h, w), got shape {depth.shape}")
+        h, w = depth.shape
+        if np.asarray(self.rgb).shape != (h, w, 3):
+            raise InputError(f"the frame's colour image must be ({h}, {w}, 3) like its depth, got "
+                             f"{np.asarray(self.rgb).shape}")
+        if np.asarray(self.K).shape != (3, 3):
+            raise InputError(f"the frame's intrinsics K must be 3x3, got shape {np.asarray(self.K).shape}")
+        if self.segmentation is not None and np.asarray(self.segmentation).shape != (h, w):
+            raise InputError(f"the frame's segmentation must be ({h}, {w}) like its depth, got "
+                             f"{np.asarray(self.segmentation).shape}")
 
 
 @runtime_checkable

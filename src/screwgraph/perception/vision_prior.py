@@ -38,8 +38,8 @@ The stages, each timed (:attr:`VisionPrior.timings_s`, seconds of wall time):
 A click that cannot give a prior (outside the image, on the background or the floor, on a
 pixel without depth, a mask that is empty, flow without motion) does not raise: the result has
 ``prior = None`` and a one-line ``failure`` (the :class:`~screwgraph.perception.PerceptionError`
-message), so that the caller runs without a prior. Bad arguments (an unknown backend or method, a frame
-of the wrong shape) still raise ``InputError``.
+message), so that the caller runs without a prior. Bad arguments (an unknown backend or method; a frame of the
+wrong shape, which :class:`~screwgraph.robot_interface.RGBDFrame` refuses) still raise ``InputError``.
 """
 
 from __future__ import annotations
@@ -126,21 +126,6 @@ def _committed_network():
     return _network_cache["network"]
 
 
-def _check_frame(frame: RGBDFrame) -> None:
-    """InputError unless the frame's images and intrinsics have consistent shapes."""
-    depth = np.asarray(frame.depth_m)
-    if depth.ndim != 2:
-        raise InputError(f"the frame's depth image must be 2-D (h, w), got shape {depth.shape}")
-    h, w = depth.shape
-    if np.asarray(frame.rgb).shape != (h, w, 3):
-        raise InputError(f"the frame's colour image must be ({h}, {w}, 3) like its depth, got {np.asarray(frame.rgb).shape}")
-    if np.asarray(frame.K).shape != (3, 3):
-        raise InputError(f"the frame's intrinsics K must be 3x3, got shape {np.asarray(frame.K).shape}")
-    if frame.segmentation is not None and np.asarray(frame.segmentation).shape != (h, w):
-        raise InputError(f"the frame's segmentation must be ({h}, {w}) like its depth, got "
-                         f"{np.asarray(frame.segmentation).shape}")
-
-
 def vision_prior(frame: RGBDFrame, click_uv, T_world_cam: np.ndarray | None = None, backend: str = "geometric",
                  method: str | None = None, *, n_subsets: int = 4, subset_points: int | None = None, seed: int = 0,
                  network=None, segmentation_config: GeometricSegmentationConfig | None = None,
@@ -164,7 +149,6 @@ def vision_prior(frame: RGBDFrame, click_uv, T_world_cam: np.ndarray | None = No
 
     if method is not None and method not in METHODS:
         raise InputError(f"unknown affordance fit method {method!r}; use one of {', '.join(METHODS)}")
-    _check_frame(frame)
     subset_points = NETWORK_POINTS if subset_points is None else subset_points
     for name, value, least in (("n_subsets", n_subsets, 1), ("subset_points", subset_points, 16)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
