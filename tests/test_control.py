@@ -482,12 +482,14 @@ class _FakeEstimator:
         return self.estimate()
 
 
-def _stopping_controller(estimator, xi_world):
+def _stopping_controller(estimator, xi_world, config=OpeningConfig()):
     from types import SimpleNamespace
 
+    from screwgraph.control.estimate_supervisor import EstimateSupervisor
+
     schedule = SimpleNamespace(direction=0)
-    return SimpleNamespace(config=OpeningConfig(), estimator=estimator, xi_world=xi_world, events=[],
-                           estimator_cpu_s=0.0, _verified_stop=False, _schedule=schedule)
+    return SimpleNamespace(config=config, estimator=estimator, xi_world=xi_world, events=[], estimator_cpu_s=0.0,
+                           _supervisor=EstimateSupervisor(config), _schedule=schedule)
 
 
 def test_stopping_on_a_chord_re_solves_once_and_opens_on_when_the_type_changes():
@@ -506,8 +508,7 @@ def test_stopping_on_a_chord_re_solves_once_and_opens_on_when_the_type_changes()
 def test_no_re_solve_when_the_schedule_finishes_by_closing_the_front_again():
     chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     estimator = _FakeEstimator(JointType.PRISMATIC, JointType.REVOLUTE)
-    controller = _stopping_controller(estimator, chord)
-    controller.config = OpeningConfig(close_after_opening=True)
+    controller = _stopping_controller(estimator, chord, OpeningConfig(close_after_opening=True))
     assert not OpeningController._type_changes_on_resolve(controller, 5.0)
     assert estimator.resolves == 0 and controller._schedule.direction == 0
 

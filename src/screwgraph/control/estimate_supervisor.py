@@ -5,6 +5,7 @@ from the path the current estimate predicts is computed; above ``mismatch_rms_m`
 row, the estimate no longer explains the motion, and the supervisor asks the estimator for a batch
 re-solve (``solve_batch``), at most each time the number of measurements has grown by half and not
 beyond ``max_forced_resolve_measurements``. See ``OpeningConfig.resolve_on_mismatch`` for why.
+Once more when the opening ends (:meth:`EstimateSupervisor.check_before_stop`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,12 @@ import numpy as np
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import path_residuals_m
 from screwgraph.online_estimator import OnlineArticulationEstimator
+from screwgraph.screw import JointType
+
+
+def path_rms_m(xi_world: np.ndarray, positions_world: np.ndarray) -> float:
+    """RMS distance of the positions (N, 3) from the path the first one travels under ``xi_world``."""
+    return float(np.sqrt(np.mean(path_residuals_m(xi_world, positions_world[0], positions_world) ** 2)))
 
 
 class EstimateSupervisor:
@@ -23,6 +30,7 @@ class EstimateSupervisor:
         self.config = config
         self.forced_resolves = 0
         self._n_checked, self._n_resolved, self._mismatches = 0, 0, 0
+        self._checked_stop = False
 
     def check(self, estimator: OnlineArticulationEstimator) -> str | None:
         c = self.config
@@ -34,8 +42,7 @@ class EstimateSupervisor:
         xi = estimator.twist_world()
         if xi is None:
             return None
-        positions = estimator.trajectory().positions_world
-        rms = float(np.sqrt(np.mean(path_residuals_m(xi, positions[0], positions) ** 2)))
+        rms = path_rms_m(xi, estimator.trajectory().positions_world)
         # The estimator re-selects the type every few measurements and sometimes corrects itself; only
         # a mismatch that survives one more check is worth a re-solve.
         self._mismatches = self._mismatches + 1 if rms > c.mismatch_rms_m else 0
@@ -45,3 +52,32 @@ class EstimateSupervisor:
         self._n_resolved, self._mismatches = n, 0
         self.forced_resolves += 1
         return f"re-solve: the estimate misses the path by {1000 * rms:.1f} mm RMS"
+
+    def check_before_stop(self, estimator: OnlineArticulationEstimator, xi_world: np.ndarray) -> str | None:
+        """Before the opening ends (the schedule's limit or an end stop), check once that the estimate
+        explains the path; returns an event text when a re-solve changed the joint type (open on).
+
+        A prismatic estimate of a door's arc runs its schedule to ``open_limit_m`` along the chord and
+        stops short of the opening (measured: a right door at 59 deg of 60 with its revolute iSAM2 in a
+        poor minimum, a top flap at 55 deg). If the measured path misses ``xi_world`` (the twist the
+        controller followed) by more than ``stop_check_rms_m``, the estimator re-solves in batch. (The
+        threshold is well above ``mismatch_rms_m``: a chord misses a door's arc by centimetres, while a
+        re-solve of a revolute estimate that missed by 2.3 mm once returned prismatic, measured on a
+        right door with the wrong prior.) With ``close_after_opening`` the schedule ends when the front is
+        closed again: nothing to check then.
+        """
+        c = self.config
+        if self._checked_stop or not c.resolve_on_mismatch or c.close_after_opening:
+            return None
+        self._checked_stop = True
+        before = estimator.estimate(covariance=False)
+        if before is None or before.joint_type is JointType.RIGID:
+            return None
+        rms = path_rms_m(xi_world, estimator.trajectory().positions_world)
+        if rms <= c.stop_check_rms_m:
+            return None
+        after = estimator.solve_batch()
+        if after.joint_type is before.joint_type:
+            return None
+        return (f"re-solve before stopping: the {before.joint_type.value} estimate missed the path by "
+                f"{1000 * rms:.1f} mm RMS; {after.joint_type.value} now, opening on")

@@ -84,10 +84,10 @@ class OpeningConfig:
             wrong prior: the revolute model's iSAM2 had put new angles on the wrong branch, its data
             error was 1e6 per observation, and prismatic stayed chosen to 55 deg, where the schedule
             reached ``open_limit_m`` along the chord; the controller then re-solves once more before
-            stopping (see ``OpeningController._type_changes_on_resolve``), which typed it revolute.)
+            stopping (see ``EstimateSupervisor.check_before_stop``), which typed it revolute.)
         mismatch_rms_m, mismatch_check_every, max_forced_resolve_measurements: see above.
         stop_check_rms_m: before stopping at the schedule's limit, an estimate whose path misses the
-            measured one by more than this is re-solved once (``OpeningController._type_changes_on_resolve``).
+            measured one by more than this is re-solved once (``EstimateSupervisor.check_before_stop``).
         explore: when the opening makes no progress along the current guess, probe compliantly for a
             direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
             (``no_motion``). It starts when the grasp has gained less than ``stall_progress_m`` for

@@ -60,7 +60,6 @@ from screwgraph.control.opening_schedule import (
     OpeningSchedule,
     hinge_lever_m,
     measured_progress,
-    path_residuals_m,
     target_pose,
     twist_joint_type,
 )
@@ -132,7 +131,6 @@ class OpeningController:
         self._supervisor = EstimateSupervisor(config)
         self._schedule: OpeningSchedule | None = None
         self._exploration: Exploration | None = None
-        self._verified_stop = False
         self._phase_t0 = robot.time_s()
         robot.set_stiffness(np.asarray(config.approach_stiffness_nm_rad))
         robot.set_gripper(False)
@@ -317,36 +315,13 @@ class OpeningController:
     # --- exploration ------------------------------------------------------------------------------
 
     def _type_changes_on_resolve(self, t: float) -> bool:
-        """Before stopping at the end of the opening (the schedule's limit or an end stop), check once that
-        the estimate explains the path.
-
-        A prismatic estimate of a door's arc runs its schedule to ``open_limit_m`` along the chord and
-        stops short of the opening (measured: a right door at 59 deg of 60 with its revolute iSAM2 in a
-        poor minimum, a top flap at 55 deg). If the measured path misses the estimate by more than
-        ``stop_check_rms_m``, the estimator re-solves in batch; when that changes the joint type, the
-        opening goes on under the new estimate (from the measured progress) instead of stopping. (The
-        threshold is well above ``mismatch_rms_m``: a chord misses a door's arc by centimetres, while a
-        re-solve of a revolute estimate that missed by 2.3 mm once returned prismatic, measured on a
-        right door with the wrong prior.)
-        """
-        # With close_after_opening the schedule finishes when the front is closed again: nothing to check.
-        if self._verified_stop or not self.config.resolve_on_mismatch or self.config.close_after_opening:
-            return False
-        self._verified_stop = True
-        before = self.estimator.estimate(covariance=False)
-        if before is None or before.joint_type is JointType.RIGID:
-            return False
-        positions = self.estimator.trajectory().positions_world
-        rms = float(np.sqrt(np.mean(path_residuals_m(self.xi_world, positions[0], positions) ** 2)))
-        if rms <= self.config.stop_check_rms_m:
-            return False
+        """Whether the supervisor's check before stopping re-solved to another joint type (then open on)."""
         start = time.process_time()
-        after = self.estimator.solve_batch()
+        event = self._supervisor.check_before_stop(self.estimator, self.xi_world)
         self.estimator_cpu_s += time.process_time() - start
-        if after.joint_type is before.joint_type:
+        if event is None:
             return False
-        self.events.append((t, f"re-solve before stopping: the {before.joint_type.value} estimate missed the path "
-                               f"by {1000 * rms:.1f} mm RMS; {after.joint_type.value} now, opening on"))
+        self.events.append((t, event))
         self._schedule.direction = 1
         return True
 
