@@ -263,6 +263,16 @@ def _num(x: float, fmt: str = ".1f") -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+def _table_rows(tables: dict):
+    """(label, group, summary) of each table row: every kind and group with views, then each group pooled."""
+    for kind in KIND_NAMES:
+        for g in GROUPS:
+            if tables["per_kind"][kind][g]["n"]:
+                yield kind, g, tables["per_kind"][kind][g]
+    for g in GROUPS:
+        yield "**all**", g, tables["per_group"][g]
+
+
 def markdown(results: dict) -> str:
     """The tables of ``results`` (what :func:`run_vision_experiment` returns) as Markdown."""
     from screwgraph.perception.affordance_prior import METHODS
@@ -278,33 +288,17 @@ def markdown(results: dict) -> str:
              "## Flow network (moving points) and mask", "",
              "| kind | group | views | mask IoU (median) | flow cosine | flow RMSE | mask failures |",
              "|---|---|---|---|---|---|---|"]
-    for kind in KIND_NAMES:
-        for g in GROUPS:
-            s = t["per_kind"][kind][g]
-            if s["n"]:
-                lines.append(f"| {kind} | {g} | {s['n']} | {_num(s['mask_iou_median'], '.3f')} | "
-                             f"{_num(s['flow_cosine_mean'], '.3f')} | {_num(s['flow_rmse'], '.3f')} | "
-                             f"{s['failures']} |")
-    for g in GROUPS:
-        s = t["per_group"][g]
-        lines.append(f"| **all** | {g} | {s['n']} | {_num(s['mask_iou_median'], '.3f')} | "
+    for label, g, s in _table_rows(t):
+        lines.append(f"| {label} | {g} | {s['n']} | {_num(s['mask_iou_median'], '.3f')} | "
                      f"{_num(s['flow_cosine_mean'], '.3f')} | {_num(s['flow_rmse'], '.3f')} | {s['failures']} |")
     for method in METHODS:
         lines += ["", f"## Prior: `{method}` fit", "",
                   "| kind | group | views | type right | joint right | axis error median / mean (deg) | "
                   "hinge offset at grasp, median (cm) |",
                   "|---|---|---|---|---|---|---|"]
-        for kind in KIND_NAMES:
-            for g in GROUPS:
-                s = t["per_kind"][kind][g]
-                if s["n"]:
-                    m = s["methods"][method]
-                    lines.append(f"| {kind} | {g} | {s['n']} | {_pct(m['type'])} | {_pct(m['joint'])} | "
-                                 f"{_num(m['axis_error_deg_median'])} / {_num(m['axis_error_deg_mean'])} | "
-                                 f"{_num(m['axis_offset_cm_median'])} |")
-        for g in GROUPS:
-            m = t["per_group"][g]["methods"][method]
-            lines.append(f"| **all** | {g} | {t['per_group'][g]['n']} | {_pct(m['type'])} | {_pct(m['joint'])} | "
+        for label, g, s in _table_rows(t):
+            m = s["methods"][method]
+            lines.append(f"| {label} | {g} | {s['n']} | {_pct(m['type'])} | {_pct(m['joint'])} | "
                          f"{_num(m['axis_error_deg_median'])} / {_num(m['axis_error_deg_mean'])} | "
                          f"{_num(m['axis_offset_cm_median'])} |")
     lines += ["", "## Closed look-alikes: door or sliding door?", "",
