@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
+from screwgraph.metrics import axis_angle_error
 
 
 def write_gif(frames: list[np.ndarray], path: str | Path, fps: float = 15.0) -> Path:
@@ -42,8 +43,7 @@ def axis_error_deg(twist_world, truth_twist_world) -> float:
         return float("nan")
     if (np.linalg.norm(est[:3]) > 1e-9) != (np.linalg.norm(true[:3]) > 1e-9):
         return float("nan")  # different types: the directions are not comparable
-    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    return float(np.degrees(axis_angle_error(a, b)))
 
 
 def plot_estimate_history(history: list[dict], truth_twist_world, joint_type_true: str, path: str | Path,
