@@ -1,0 +1,175 @@
+"""The configuration of one closed-loop opening trial (:func:`~screwgraph.experiments.open_trial.run_trial`).
+
+:class:`TrialConfig` holds the world, the front or object to open, the starting guess, the targets, the
+estimator's and the controller's settings and the thresholds that score the trial; it checks them on
+construction (raising InputError).
+
+Bring your own object (``object_file``): the file's worldbody replaces the scene's cabinets and objects,
+at ``object_pose`` or, without one, where :func:`~screwgraph.world.object_placement.place_object_in_reach` puts
+its handle in comfortable reach (see :func:`~screwgraph.experiments.trial_scene.trial_scene`).
+``object_joint`` is used only to score: without it the true joint is unknown, the prior must be ``none`` or
+``network``, and the opening is the estimated one: how far the measured grasp moved along the final
+estimate (the largest value reached), the target then being set by the estimated type (``target_rad`` or
+``target_m``; see :mod:`~screwgraph.experiments.trial_scoring`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from screwgraph.control.opening_controller import OpeningConfig
+from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_SOURCES
+from screwgraph.errors import InputError
+from screwgraph.noise_profile import MeasurementNoise
+from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
+from screwgraph.world.validation import check_finite
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """One closed-loop opening trial.
+
+    Attributes:
+        scene: the world (with ``object_file``: its camera, robot base and timestep; the object replaces
+            its cabinets and objects).
+        front: the front to open (None: the scene's first front; must be None with ``object_file``).
+        object_file: an MJCF file whose articulated object is opened instead (see the module docstring).
+        handle_site: with ``object_file``: the site to grasp, named as in the file; its z axis points out
+            of the part (see docs/cli.md).
+        object_joint: with ``object_file``: the joint that moves the handle, for scoring only (or None).
+        object_pose: with ``object_file``: ``((x, y, z), yaw_deg)`` of the file's origin in the world, or
+            None to place the handle in comfortable reach.
+        prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy`` (drawn from the truth by
+            :func:`~screwgraph.control.prior_source.make_prior`) or ``network`` (the vision prior: the camera
+            captures, the simulated user clicks the handle, the flow network and the affordance fit give the
+            guess; see :mod:`screwgraph.experiments.network_prior`; on a vision failure the trial runs
+            without a prior and ``TrialResult.vision`` says why).
+        click_uv: with ``prior='network'``: the clicked pixel ``(u, v)``; None: where the handle projects.
+        clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
+            at home hides half of the default right door); False captures at home.
+        seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
+        time_limit_s: simulated time before the trial is called a ``timeout``.
+        target_rad: opening a hinged front must reach.
+        target_m, target_travel_fraction: a sliding front must reach ``min(target_m, fraction x travel)``.
+        noise_angle_deg: tilt of a ``noisy`` prior.
+        prior_sigma: standard deviation of the prior's isotropic covariance.
+        measurement_noise: the estimator's noise model of one measured grasp pose. Encoders through
+            forward kinematics are exact to 0.1 mm, but the grasp of a round bar is not rigid about the
+            bar's axis: with a hinge parallel to the bar and a wrong estimate, the bar turns between the
+            pads and the measured orientation lags the front by up to about 10 deg. Hence 1 mm and 5 deg
+            (with the estimator's default 0.5 deg, the trials still succeed but need several costly
+            re-solves: 30-45 s of CPU instead of 4-8 s for the wrong-prior door and flap).
+        max_resolve_measurements: the online estimator's last scheduled batch re-solve (its
+            ``OnlineConfig.max_resolve_measurements``; iSAM2 alone beyond). A batch re-solve costs about
+            0.8 s of CPU at 12 measurements and 10 s at 93 with a prior (mid-2020s x86 core), all of it
+            inside one control cycle here; 20 keeps a trial faster than real time.
+        encoder_noise_rad: Gaussian noise added to the simulated encoders.
+        controller: the opening controller's settings (stiffness, speeds, limits).
+        frame_rate_hz: how often ``on_frame`` is called.
+        slip_distance_m: a TCP-to-handle distance that grows by more than this during the opening
+            means the grasp slipped.
+        grasp_lost_time_s: both pads off the bar for this long during the opening means the grasp is lost.
+    """
+
+    scene: SceneDescription = DEFAULT_SCENE
+    front: str | None = None
+    object_file: str | None = None
+    handle_site: str | None = None
+    object_joint: str | None = None
+    object_pose: tuple[tuple[float, float, float], float] | None = None
+    prior: str = "none"
+    click_uv: tuple[float, float] | None = None
+    clear_view: bool = True
+    seed: int = 0
+    time_limit_s: float = 30.0
+    target_rad: float = float(np.deg2rad(60.0))
+    target_m: float = 0.25
+    target_travel_fraction: float = 0.8
+    noise_angle_deg: float = 15.0
+    prior_sigma: float = DEFAULT_PRIOR_SIGMA
+    measurement_noise: MeasurementNoise = field(default_factory=lambda: MeasurementNoise(1e-3, float(np.deg2rad(5.0))))
+    max_resolve_measurements: int = 20
+    encoder_noise_rad: float = 0.0
+    controller: OpeningConfig = field(default_factory=OpeningConfig)
+    frame_rate_hz: float = 25.0
+    slip_distance_m: float = 0.01
+    grasp_lost_time_s: float = 0.2
+
+    def __post_init__(self):
+        if not isinstance(self.scene, SceneDescription):
+            raise InputError(f"TrialConfig.scene must be a SceneDescription, got {type(self.scene).__name__}")
+        if self.object_file is not None:
+            self._check_object()
+        else:
+            for name in ("handle_site", "object_joint", "object_pose"):
+                if getattr(self, name) is not None:
+                    raise InputError(f"TrialConfig.{name} needs object_file")
+            names = self.scene.front_names()
+            if not names:
+                raise InputError("TrialConfig.scene has no fronts to open")
+            if self.front is not None and self.front not in names:
+                raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
+        if self.prior not in PRIOR_SOURCES:
+            raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_SOURCES)}")
+        if not isinstance(self.clear_view, bool):
+            raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
+        if self.click_uv is not None:
+            if self.prior != "network":
+                raise InputError(f"a click (TrialConfig.click_uv, --click) needs prior 'network', not {self.prior!r}")
+            try:
+                u, v = (float(c) for c in self.click_uv)
+            except (TypeError, ValueError):
+                raise InputError(f"TrialConfig.click_uv must be a pixel (u, v) of two numbers, got "
+                                 f"{self.click_uv!r}") from None
+            if not (np.isfinite(u) and np.isfinite(v)):
+                raise InputError(f"TrialConfig.click_uv must be finite, got {self.click_uv!r}")
+        for name in ("time_limit_s", "target_rad", "target_m", "frame_rate_hz", "slip_distance_m",
+                     "grasp_lost_time_s", "prior_sigma"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise InputError(f"TrialConfig.{name} must be a positive number, got {value!r}")
+        if isinstance(self.max_resolve_measurements, bool) or not isinstance(self.max_resolve_measurements, int) \
+                or self.max_resolve_measurements < 3:
+            raise InputError(f"TrialConfig.max_resolve_measurements must be an integer >= 3, got "
+                             f"{self.max_resolve_measurements!r}")
+        if not 0.0 < self.target_travel_fraction <= 1.0:
+            raise InputError(f"TrialConfig.target_travel_fraction must be in (0, 1], got {self.target_travel_fraction!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise InputError(f"TrialConfig.seed must be an integer, got {self.seed!r}")
+
+    def _check_object(self) -> None:
+        if not isinstance(self.object_file, str) or not self.object_file:
+            raise InputError(f"TrialConfig.object_file must be a path string, got {self.object_file!r}")
+        if self.front is not None:
+            raise InputError("TrialConfig.front must be None with object_file (the object is the front)")
+        if not isinstance(self.handle_site, str) or not self.handle_site:
+            raise InputError("an object needs the name of its handle site (TrialConfig.handle_site, --handle-site)")
+        if self.object_joint is not None and (not isinstance(self.object_joint, str) or not self.object_joint):
+            raise InputError(f"TrialConfig.object_joint must be a joint name or None, got {self.object_joint!r}")
+        if self.object_joint is None and self.prior not in ("none", "network"):
+            raise InputError(f"prior {self.prior!r} is drawn from the true joint; give the object's joint "
+                             "(--joint NAME) or use prior 'none'")
+        if self.object_pose is not None:
+            try:
+                (x, y, z), yaw = self.object_pose
+            except (TypeError, ValueError):
+                raise InputError(f"TrialConfig.object_pose must be ((x, y, z), yaw_deg), got {self.object_pose!r}") \
+                    from None
+            for name, value in zip(("x", "y", "z", "yaw_deg"), (x, y, z, yaw)):
+                check_finite("object_pose", name, value)
+
+    @property
+    def object_name(self) -> str | None:
+        """The object's name in the scene (its file's stem), which is also its front's name."""
+        if self.object_file is None:
+            return None
+        return Path(self.object_file).stem.replace("/", "_") or "object"
+
+    @property
+    def front_name(self) -> str:
+        if self.object_file is not None:
+            return self.object_name
+        return self.front if self.front is not None else self.scene.front_names()[0]

@@ -1,0 +1,34 @@
+"""The scene of one trial, built from its :class:`~screwgraph.experiments.trial_config.TrialConfig`.
+
+:func:`trial_scene` gives the scene, the object fronts to hand to
+:class:`~screwgraph.world.sim_world.SimWorld` and the object's placement: without ``object_file`` the
+config's scene as it is; with one, the file's worldbody replaces the scene's cabinets and objects, at
+``object_pose`` or, without one, where :func:`~screwgraph.world.object_placement.place_object_in_reach` puts
+its handle in comfortable reach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from screwgraph.experiments.trial_config import TrialConfig
+from screwgraph.world.object_placement import place_object_in_reach
+from screwgraph.world.scene import ObjectPlacement, SceneDescription
+from screwgraph.world.sim_world import ObjectFront, T_world_base_of
+
+
+def trial_scene(config: TrialConfig) -> tuple[SceneDescription, tuple[ObjectFront, ...], ObjectPlacement | None]:
+    """The trial's scene, the object fronts to hand to SimWorld, and the object's placement (or None).
+
+    Raises InputError for a missing or malformed object file or an unknown handle site.
+    """
+    if config.object_file is None:
+        return config.scene, (), None
+    name = config.object_name
+    if config.object_pose is None:
+        placement = place_object_in_reach(config.object_file, config.handle_site, name, T_world_base_of(config.scene))
+    else:
+        (x, y, z), yaw = config.object_pose
+        placement = ObjectPlacement(config.object_file, name, (float(x), float(y), float(z)), float(yaw))
+    scene = replace(config.scene, cabinets=(), objects=(placement,))
+    return scene, (ObjectFront(name, config.handle_site, config.object_joint),), placement
