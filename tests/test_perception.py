@@ -195,28 +195,28 @@ def test_mask_in_a_region_of_interest_is_the_whole_images_mask(default_view, six
     """The geometric mask works on a crop around the click (that is what makes it fast); the crop must
     not change the mask: the same as with the whole image, whether the crop comes from the row and column
     scans (one pass, a fraction of the image) or starts as the seed window and has to grow."""
-    from screwgraph.perception import click_segmentation
+    from screwgraph.perception import segmentation_crop
 
     cases = [(default_view, name) for name in DEFAULT_SCENE.front_names()]
     cases += [(six_view, f"f_{kind}") for kind in sum(SIX_KINDS, ())]
     reference = {}
     with monkeypatch.context() as patch:
-        patch.setattr(click_segmentation, "_initial_roi", _whole_image_roi)
+        patch.setattr(segmentation_crop, "_initial_roi", _whole_image_roi)
         for (model, data, frame), name in cases:
             reference[name] = segment_click(frame, *handle_pixel(data, frame, name)).mask
     if roi == "tiny":
-        monkeypatch.setattr(click_segmentation, "_initial_roi",
+        monkeypatch.setattr(segmentation_crop, "_initial_roi",
                             lambda frame, plane, tol, click, window, guard, cfg:
                             (window[0].start, window[0].stop, window[1].start, window[1].stop))
     crops = []
-    original_crop = click_segmentation._Crop
+    original_crop = segmentation_crop._Crop
 
     class RecordingCrop(original_crop):
         def __init__(self, frame, box):
             crops.append(box)
             super().__init__(frame, box)
 
-    monkeypatch.setattr(click_segmentation, "_Crop", RecordingCrop)
+    monkeypatch.setattr(segmentation_crop, "_Crop", RecordingCrop)
     for (model, data, frame), name in cases:
         crops.clear()
         mask = segment_click(frame, *handle_pixel(data, frame, name)).mask
