@@ -37,7 +37,7 @@ def renderer():
     cabinet = CabinetSpec(name="cab", rows=(
         (FrontSpec("f_left", "left", **size), FrontSpec("f_slider", "slider", **size)),
         (FrontSpec("f_drawer", "drawer", **size), FrontSpec("f_top", "top", **size))))
-    with FrontViewRenderer(cabinet, FlowDatasetConfig(depth_noise_at_1m_m=(0.002, 0.002))) as r:
+    with FrontViewRenderer(cabinet, FlowDatasetConfig(depth_noise_at_1m_m=(0.002, 0.002), p_mask_leak=0.0)) as r:
         yield r
 
 
@@ -59,10 +59,13 @@ def finite_difference_flow_cam(renderer, sample, front: str, eps: float = 1e-6) 
 def test_dataset_flow_matches_finite_differences_of_the_joint(renderer, front, state):
     sample = renderer.sample(np.random.default_rng(3), target=front, target_state=state)
     assert sample is not None, "the front should be in view"
-    fd = finite_difference_flow_cam(renderer, sample, front)
+    part = sample.is_part
+    assert part.sum() == 384 and np.all(part[:384]), "the part's points come first, then 128 context points"
+    np.testing.assert_array_equal(sample.flow_cam[~part], 0.0)
+    fd = finite_difference_flow_cam(renderer, sample, front)[part]
     fd_normalised = fd / np.linalg.norm(fd, axis=1).max()
     # eps = 1e-6 rad or m: the finite difference is exact to ~1e-6 of the flow; float32 storage adds ~1e-7.
-    np.testing.assert_allclose(sample.flow_cam, fd_normalised, atol=1e-5)
+    np.testing.assert_allclose(sample.flow_cam[part], fd_normalised, atol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(fd, axis=1).max(), sample.flow_scale, rtol=1e-5)
     assert sample.revolute == (KIND_NAMES[sample.kind] in ("left", "right", "top", "bottom"))
     assert sample.joint_state == pytest.approx(state)
@@ -72,9 +75,44 @@ def test_dataset_sample_points_lie_on_the_target_front_in_the_camera_frame(rende
     sample = renderer.sample(np.random.default_rng(4), target="f_drawer", target_state=0.0)
     assert sample.points_cam.shape == (512, 3) and sample.flow_cam.shape == (512, 3)
     assert np.all(sample.points_cam[:, 2] > 0.3), "points are in front of the camera (OpenCV z forward)"
+    part = sample.is_part
     # A closed drawer opens towards the viewer, i.e. against the camera's z axis.
-    assert np.mean(sample.flow_cam[:, 2]) < -0.2
-    np.testing.assert_allclose(np.linalg.norm(sample.flow_cam, axis=1), 1.0, atol=1e-5)
+    assert np.mean(sample.flow_cam[part, 2]) < -0.2
+    np.testing.assert_allclose(np.linalg.norm(sample.flow_cam[part], axis=1), 1.0, atol=1e-5)
+
+
+def test_dataset_mask_may_leak_into_a_closed_neighbour_whose_points_do_not_move(renderer):
+    leaky = FrontViewRenderer(renderer.cabinet, FlowDatasetConfig(p_mask_leak=1.0))
+    try:
+        sample = leaky.sample(np.random.default_rng(4), target="f_left", target_state=0.0)
+        model = leaky.model
+        seen = {int(model.geom_bodyid[g]) for g in range(model.ngeom)}
+        assert model.body("f_slider").id in seen
+    finally:
+        leaky.close()
+    part, moving = sample.is_part, np.linalg.norm(sample.flow_cam, axis=1) > 0
+    # A closed left door's points all move (a little near the hinge); the leaked neighbour's do not.
+    assert 0 < np.sum(part & ~moving) < part.sum() and not np.any(moving & ~part)
+    assert np.max(np.linalg.norm(sample.flow_cam, axis=1)) == pytest.approx(1.0, abs=1e-6)
+    with pytest.raises(InputError, match="p_mask_leak"):
+        FlowDatasetConfig(p_mask_leak=1.5)
+
+
+def test_dataset_context_points_surround_the_front_within_the_ring(renderer):
+    from scipy.spatial import cKDTree
+
+    sample = renderer.sample(np.random.default_rng(4), target="f_left", target_state=0.0)
+    part, context = sample.points_cam[sample.is_part], sample.points_cam[~sample.is_part]
+    distance = cKDTree(part).query(context)[0]
+    width = renderer.config.context_ring_m
+    # Within the ring's 3-D limit (plus the depth noise and the gaps between the subsampled part points),
+    # and not all on the front's outline: the ring is a band, not a line.
+    assert np.all(distance <= 2 * width + 0.02) and np.median(distance) > 0.005
+    no_context = FrontViewRenderer(renderer.cabinet, FlowDatasetConfig(context_fraction=0.0))
+    try:
+        assert no_context.sample(np.random.default_rng(4), target="f_left").is_part.all()
+    finally:
+        no_context.close()
 
 
 def test_random_samples_cover_every_front_kind_and_round_trip_through_npz(tmp_path):
@@ -166,13 +204,16 @@ def test_tiny_training_run_decreases_the_loss():
 def test_saved_weights_load_back_with_the_same_predictions(tmp_path):
     from screwgraph.perception.flow_network import FlowNetwork, load_flow_network, save_flow_network
 
-    network = FlowNetwork().eval()
+    network = FlowNetwork(part_indicator=True, context_points=100).eval()
     path = save_flow_network(network, tmp_path / "w.pt", {"note": "test"})
     loaded = load_flow_network(path)
-    points = np.random.default_rng(2).normal(0.0, 0.1, (200, 3)) + [0, 0, 1]
+    rng = np.random.default_rng(2)
+    points, context = rng.normal(0.0, 0.1, (200, 3)) + [0, 0, 1], rng.normal(0.0, 0.2, (100, 3)) + [0, 0, 1.1]
     # Weights are stored in half precision (3 significant digits) to keep the committed file small.
-    np.testing.assert_allclose(loaded.predict_flow(points), network.predict_flow(points), atol=0.02)
-    assert loaded.metadata == {"note": "test"}
+    np.testing.assert_allclose(loaded.predict_flow_batch([points], [context])[0],
+                               network.predict_flow_batch([points], [context])[0], atol=0.02)
+    assert loaded.metadata == {"note": "test", "part_indicator": True, "context_points": 100}
+    assert loaded.part_indicator and loaded.context_points == 100
     with pytest.raises(InputError, match="no flow-network weights"):
         load_flow_network(tmp_path / "missing.pt")
 
@@ -206,6 +247,38 @@ def test_predict_flow_batch_equals_one_cloud_at_a_time():
         network.predict_flow_batch([clouds[0], clouds[1][:200]])
     with pytest.raises(InputError, match="one size"):
         network.predict_flow_batch([rng.normal(size=(NETWORK_POINTS + 1, 3))])
+
+
+@needs_torch
+def test_predict_flow_batch_with_context_marks_it_and_returns_the_part_flow_only():
+    import torch
+
+    from screwgraph.perception.flow_dataset import normalise_points
+    from screwgraph.perception.flow_network import FlowNetwork
+
+    torch.manual_seed(0)
+    network = FlowNetwork(part_indicator=True, context_points=64).eval()
+    rng = np.random.default_rng(5)
+    part = [rng.uniform([-0.2, -0.2, 1.0], [0.2, 0.2, 1.02], (192, 3)) for _ in range(2)]
+    context = [rng.uniform([-0.3, -0.3, 1.0], [0.3, 0.3, 1.05], (64, 3)) for _ in range(2)]
+    flow = network.predict_flow_batch(part, context)
+    assert [f.shape for f in flow] == [(192, 3), (192, 3)]
+    # The same as one forward pass over part and context normalised together, context marked 0.
+    both = torch.as_tensor(normalise_points(np.vstack([part[0], context[0]]))[0], dtype=torch.float32)[None]
+    with torch.no_grad():
+        direct = network(both, is_part=torch.arange(256)[None] < 192)[0, :192].numpy()
+    np.testing.assert_allclose(flow[0], direct, atol=1e-5)
+    # The indicator is an input: marking the context as part changes the part's flow.
+    with torch.no_grad():
+        unmarked = network(both)[0, :192].numpy()
+    # (An untrained network's output moves little; float32 round-off is ~1e-7.)
+    assert np.abs(unmarked - direct).max() > 2e-5
+    with pytest.raises(InputError, match="one context cloud per part cloud"):
+        network.predict_flow_batch(part, context[:1])
+    with pytest.raises(InputError, match="trained with context"):
+        FlowNetwork().eval().predict_flow_batch(part, context)
+    with pytest.raises(InputError, match="needs part_indicator"):
+        FlowNetwork(part_indicator=False, context_points=10)
 
 
 @needs_torch

@@ -18,7 +18,7 @@ from screwgraph.perception.affordance_prior import METHODS, AffordanceFitConfig,
 from screwgraph.perception.click_segmentation import GeometricSegmentationConfig, segment_click  # noqa: E402
 from screwgraph.perception.ground_truth_flow import (flow_by_moving_the_joint, front_flow_in_frame,  # noqa: E402
                                                      front_mask)
-from screwgraph.perception.point_cloud import (depth_noise_m, fit_plane, masked_cloud, normals_cam,  # noqa: E402
+from screwgraph.perception.point_cloud import (context_ring, depth_noise_m, fit_plane, masked_cloud, normals_cam,  # noqa: E402
                                                organized_points_cam, pixels_from_points_cam,
                                                project_points_world, rays_cam_from_pixels, transform_points)
 from screwgraph.screw import point_velocity, screw_parameters_from_twist  # noqa: E402
@@ -131,6 +131,29 @@ def test_depth_noise_and_normals_of_a_noisy_tilted_plane():
     assert depth_noise_m(noisy) == pytest.approx(0.003, rel=0.1)
     normals = normals_cam(organized_points_cam(noisy, K), step_px=2)
     assert np.quantile(normals[10:-10, 10:-10] @ normal, 0.05) > math.cos(math.radians(5.0))
+
+
+def test_context_ring_is_a_band_of_the_given_width_that_stops_at_depth_steps():
+    """A 1 m flat wall seen by fx = 500 px: a 5 cm ring is 25 px wide. Right of the mask the wall steps 0.5 m
+    back, which is not the part's surroundings."""
+    K = np.array([[500.0, 0.0, 159.5], [0.0, 500.0, 119.5], [0.0, 0.0, 1.0]])
+    depth = np.ones((240, 320), np.float32)
+    depth[:, 200:] = 1.5
+    depth[0:5] = 0.0  # no depth
+    mask = np.zeros_like(depth, bool)
+    mask[80:160, 100:180] = True
+    ring = context_ring(mask, depth, K, 0.05)
+    assert not (ring & mask).any()
+    rows, cols = np.nonzero(ring)
+    assert cols.min() == 75 and rows.min() == 55 and rows.max() == 184  # 25 px left, above and below
+    assert cols.max() == 199, "nothing behind the depth step at column 200"
+    assert not ring[:5].any()
+    assert ring[120, 76] and not ring[120, 74] and ring[58, 140] and not ring[40, 140]
+    assert not context_ring(np.zeros_like(mask), depth, K, 0.05).any()
+    with pytest.raises(InputError, match="depth image's shape"):
+        context_ring(mask[:10], depth, K, 0.05)
+    with pytest.raises(InputError, match="width must be positive"):
+        context_ring(mask, depth, K, 0.0)
 
 
 def test_plane_fit_ignores_points_standing_off_the_plane():
@@ -440,3 +463,25 @@ def test_only_a_low_horizontal_plane_is_refused_as_the_floor():
     # An oven door or flap opened towards horizontal, 0.5 m up, is a part to click on.
     mask = segment_click(_looking_down_at_a_plane(0.5), 32, 24).mask
     assert mask.sum() > 0.9 * mask.size
+
+
+def test_limited_blas_threads_sets_one_thread_inside_and_restores_the_count():
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS too)
+
+    from screwgraph.perception.blas_threads import limited_blas_threads, openblas_libraries, set_blas_threads
+
+    libraries = openblas_libraries()
+    if not libraries:
+        pytest.skip("no OpenBLAS loaded in this process (numpy or scipy built against another BLAS)")
+    before = [get() for _, _, get in libraries]
+    set_blas_threads(2)
+    try:
+        with limited_blas_threads(1):
+            assert [get() for _, _, get in libraries] == [1] * len(libraries)
+        assert [get() for _, _, get in libraries] == [2] * len(libraries)
+        with pytest.raises(RuntimeError), limited_blas_threads(1):
+            raise RuntimeError("restored on errors too")
+        assert [get() for _, _, get in libraries] == [2] * len(libraries)
+    finally:
+        for (_, set_threads, _), threads in zip(libraries, before):
+            set_threads(threads)

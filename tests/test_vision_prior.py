@@ -19,7 +19,7 @@ from screwgraph.errors import InputError  # noqa: E402
 from screwgraph.experiments.network_prior import LOOK_AWAY_Q_RAD, compare_with_truth, handle_click  # noqa: E402
 from screwgraph.experiments.open_trial import TrialConfig, run_trial  # noqa: E402
 from screwgraph.iiwa_model import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
-from screwgraph.perception.flow_network import NETWORK_POINTS  # noqa: E402
+from screwgraph.perception.flow_network import NETWORK_POINTS, load_flow_network  # noqa: E402
 from screwgraph.perception.vision_prior import STAGES, vision_prior  # noqa: E402
 from screwgraph.robot_interface import RGBDFrame  # noqa: E402
 from screwgraph.screw import JointType  # noqa: E402
@@ -107,7 +107,9 @@ def test_network_prior_on_side_hinged_doors_gets_the_type_and_the_axis_direction
 def test_vision_prior_feeds_the_network_disjoint_training_sized_subsets_and_times_every_stage(default_world):
     world, frame = default_world
     result, _ = _prior_for(world, frame, "front_d")
-    assert len(result.points_cam) == 4 * NETWORK_POINTS == len(result.flow_cam)
+    context = load_flow_network().context_points  # the committed network's context points per subset
+    assert len(result.points_cam) == 4 * (NETWORK_POINTS - context) == len(result.flow_cam)
+    assert len(result.context_points_cam) == 4 * context
     assert len(np.unique(result.points_cam, axis=0)) == len(result.points_cam)
     assert result.n_mask_pixels > 10_000 and result.mask.sum() >= result.n_mask_pixels
     assert set(result.timings_s) == set(STAGES) | {"total"}
@@ -118,6 +120,32 @@ def test_vision_prior_feeds_the_network_disjoint_training_sized_subsets_and_time
     np.testing.assert_array_equal(again.points_cam, result.points_cam)
     other = vision_prior(frame, result.click_px, seed=1)
     assert not np.array_equal(other.points_cam, result.points_cam)
+
+
+def test_vision_prior_gives_a_context_network_ring_points_around_the_mask(default_world):
+    """A network trained with context gets its context points from the ring around the mask, none from
+    the mask itself, and only the mask points' flow is kept."""
+    import torch
+
+    from screwgraph.perception.flow_network import FlowNetwork
+    from screwgraph.perception.point_cloud import pixels_from_points_cam
+
+    world, frame = default_world
+    torch.manual_seed(0)
+    network = FlowNetwork(part_indicator=True, context_points=100).eval()
+    click = handle_click(frame, world.handle_pose_world("front_c"))
+    result = vision_prior(frame, click, network=network)
+    assert result.failure is None, result.failure
+    assert len(result.points_cam) == len(result.flow_cam) == 4 * (NETWORK_POINTS - 100)
+    assert len(result.context_points_cam) == 4 * 100
+    uv = np.round(pixels_from_points_cam(frame.K, result.context_points_cam)).astype(int)
+    assert not result.mask[uv[:, 1], uv[:, 0]].any()
+    from scipy.spatial import cKDTree
+
+    distance = cKDTree(result.points_cam).query(result.context_points_cam)[0]
+    assert np.all(distance < 0.12)  # within the ring's 2 x 5 cm of the mask (and the subsampling gaps)
+    without = vision_prior(frame, click, network=FlowNetwork().eval())
+    assert len(without.context_points_cam) == 0 and len(without.points_cam) == 4 * NETWORK_POINTS
 
 
 def test_vision_prior_returns_a_world_frame_prior_oriented_to_open(default_world):

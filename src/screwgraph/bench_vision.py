@@ -7,7 +7,8 @@ The default scene (:data:`~screwgraph.world.scene.DEFAULT_SCENE`) seen by its de
 (``SimWorld(DEFAULT_SCENE).camera``: 640 x 480), with the arm turned out of the view as a trial turns it
 before it captures (:data:`~screwgraph.experiments.network_prior.LOOK_AWAY_Q_RAD`), one click per front
 on the pixel of its handle site. The process is pinned to one CPU core, and torch and the BLAS of numpy
-and scipy run on one thread (:func:`single_threaded_blas`). Each front gets one warm-up call of
+and scipy run on one thread (:func:`~screwgraph.perception.blas_threads.set_blas_threads`; ``vision_prior``
+also does so during each call). Each front gets one warm-up call of
 :func:`~screwgraph.perception.vision_prior.vision_prior` (the closed loop's pipeline with its defaults:
 geometric mask, the network on its subsets of the masked points, the default fit; ``--subsets N`` sets
 the number of subsets), then ``repeats`` timed calls. The table gives the median and 95th percentile of
@@ -28,40 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
+from screwgraph.perception.blas_threads import set_blas_threads
 
 TARGET_TOTAL_MS = 100.0
 STAGES = ("segment", "cloud", "network", "fit", "total")
-
-
-#: Entry points that set the thread count of the OpenBLAS builds numpy and scipy ship.
-_BLAS_SET_THREADS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-                     "openblas_set_num_threads64_", "openblas_set_num_threads")
-
-
-def single_threaded_blas() -> list[str]:
-    """Set every loaded OpenBLAS library to one thread; returns the libraries set (Linux only, else []).
-
-    Pinning the process to one core after numpy started its BLAS worker threads leaves those threads
-    elsewhere: every matrix product then waits for a thread on the other, busy core, which made the
-    mask twice as slow (92 ms instead of 43 ms on the default scene). ``OPENBLAS_NUM_THREADS=1`` would
-    do the same, but only before numpy is imported.
-    """
-    import ctypes
-
-    try:
-        with open("/proc/self/maps") as maps:
-            paths = sorted({line.split()[-1] for line in maps if "openblas" in line.lower() and "/" in line})
-    except OSError:
-        return []
-    done = []
-    for path in paths:
-        library = ctypes.CDLL(path)
-        for name in _BLAS_SET_THREADS:
-            if hasattr(library, name):
-                getattr(library, name)(1)
-                done.append(Path(path).name)
-                break
-    return done
 
 
 def _stats_ms(seconds) -> dict:
@@ -89,7 +60,7 @@ def bench_vision(repeats: int = 20, n_subsets: int | None = None) -> dict:
         raise InputError(f"--subsets must be at least 1; got {n_subsets}")
     options = {} if n_subsets is None else {"n_subsets": n_subsets}
     torch.set_num_threads(1)
-    blas = single_threaded_blas()  # after the imports above, which load scipy's BLAS too
+    blas = set_blas_threads(1)  # after the imports above, which load scipy's BLAS too
     prefer_single_thread_rendering()
     network = load_flow_network()
     with SimWorld(DEFAULT_SCENE, q0_rad=LOOK_AWAY_Q_RAD) as world:

@@ -22,8 +22,8 @@ On the side-hinged doors the network hedges between a door and a sliding door (f
 though the prior there came out right too (docs/perception.md).
 
 Writes into ``--out`` (default ``results/demo``): ``camera.png`` (the camera image and the click),
-``mask.png`` (the mask over the image), ``flow.png`` (the predicted flow as arrows and the prior's axis,
-projected into the image), ``estimate.png`` (the estimate over time), ``summary.json`` and
+``mask.png`` (the mask over the image), ``flow.png`` (the predicted flow as arrows, the context points the
+network saw around the mask as dots, and the prior's axis, projected into the image), ``estimate.png`` (the estimate over time), ``summary.json`` and
 ``summary.md``; with ``--video PATH.gif`` also the GIF. A click that gives no prior (the background, no
 depth, an empty mask) prints one line and the demo goes on without a prior (without a mask,
 ``mask.png`` and ``flow.png`` are not written; with a mask but no fit, they show the mask and the flow
@@ -256,6 +256,13 @@ def _flow_title(record: dict) -> str:
 def _draw_flow(ax, frame, vision) -> None:
     from screwgraph.perception.point_cloud import project_points_world
 
+    if vision.context_points_cam is not None and len(vision.context_points_cam):
+        from screwgraph.perception.point_cloud import pixels_from_points_cam
+
+        uv = pixels_from_points_cam(frame.K, vision.context_points_cam)
+        ax.plot(uv[:, 0], uv[:, 1], ".", color="deepskyblue", markersize=1.5, alpha=0.7,
+                label="context points (around the mask)")
+        ax.legend(loc="lower right", fontsize=7, markerscale=5)
     points, flow = vision.points_world, vision.flow_world
     pick = np.random.default_rng(0).permutation(len(points))[:FLOW_ARROWS]
     tail, _ = project_points_world(frame, points[pick])

@@ -34,6 +34,7 @@ import numpy as np
 from screwgraph.errors import InputError
 from screwgraph.perception.flow_dataset import KIND_NAMES, FlowDatasetConfig
 from screwgraph.robot_interface import RGBDFrame
+from screwgraph.world.camera import add_depth_noise
 
 #: Views of one front before it is given up (its handle hidden or the front out of sight every time).
 MAX_ATTEMPTS = 5
@@ -95,16 +96,6 @@ class VisionView:
     @property
     def oracle_mask(self) -> np.ndarray:
         return self.frame.segmentation == self.body_id
-
-
-def add_depth_noise(depth_m: np.ndarray, std_at_1m_m: float, rng: np.random.Generator) -> np.ndarray:
-    """``depth + std_at_1m_m z^2 N(0, 1)`` on pixels with depth (a stereo camera's noise; as SimCamera)."""
-    depth = np.asarray(depth_m, dtype=np.float32).copy()
-    if std_at_1m_m > 0:
-        hit = depth > 0
-        noisy = depth[hit] + (std_at_1m_m * depth[hit] ** 2 * rng.normal(0.0, 1.0, hit.sum())).astype(np.float32)
-        depth[hit] = np.maximum(noisy, 1e-4)
-    return depth
 
 
 def generate_views(config: ViewConfig, progress=None):
@@ -185,8 +176,8 @@ class _ColourRenderer:
         base.place_camera(rng, target.name)
         frame = self._camera.capture()
         noise = float(rng.uniform(*dcfg.depth_noise_at_1m_m))
-        frame = RGBDFrame(frame.rgb, add_depth_noise(frame.depth_m, noise, rng), frame.K, frame.T_world_cam,
-                          frame.segmentation)
+        noisy = add_depth_noise(frame.depth_m.astype(np.float32), noise, rng)
+        frame = RGBDFrame(frame.rgb, noisy, frame.K, frame.T_world_cam, frame.segmentation)
         body_id = int(model.body(target.name).id)
         uv, _ = project_points_world(frame, data.site(f"{target.name}_handle").xpos[None])
         pixel = pixel_of(frame, uv[0, 0], uv[0, 1])

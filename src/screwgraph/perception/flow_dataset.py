@@ -16,6 +16,12 @@ displacement of each point per unit joint increment. The flow is divided by its 
 part, so the point farthest from a hinge (and every point of a drawer) has flow 1; ``flow_scale``
 keeps that norm (m/rad, or 1 for a prismatic joint).
 
+A fraction of each sample's points (``context_fraction``, a quarter by default) is context: pixels of a
+ring about 5 cm wide around the mask (the carcass, the frame, a neighbouring front), marked by
+``is_part`` False, with flow 0. Seen with its surroundings, an open sliding door (a panel parallel to
+the carcass front, beside or over its neighbour) differs from an open hinged door (a panel at an angle
+to it), which the front's own points alone do not show. The part's points come first in each sample.
+
 Network input is normalised by :func:`normalise_points`: centred on the mean and divided by the largest
 distance from it. The camera frame's orientation is kept, because the flow is predicted in that frame
 (the paper's change to FlowBot3D, which predicted it in a world frame).
@@ -82,8 +88,14 @@ class FlowDatasetConfig:
     """probability that each other front is partly open"""
     depth_noise_at_1m_m: tuple[float, float] = (0.0, 0.003)
     """range of the depth noise std at 1 m (noise grows with distance squared)"""
-    context_fraction: float = 0.0
-    """fraction of the points taken from pixels just around the mask (carcass, neighbours), with flow 0"""
+    context_fraction: float = 0.25
+    """fraction of the points taken from a ring of pixels around the mask (carcass, frame, neighbouring
+    fronts), marked as context (``is_part`` False) and with flow 0"""
+    context_ring_m: float = 0.05
+    """width of that ring (see :func:`~screwgraph.perception.point_cloud.context_ring`)"""
+    p_mask_leak: float = 0.4
+    """probability that the mask also covers a closed neighbouring front touching the target, when the
+    target lies in the front plane too (closed, or a slider); those points do not move (flow 0)"""
     samples_per_cabinet: int = 16
     """views rendered of each random cabinet before a new one is built"""
 
@@ -92,6 +104,10 @@ class FlowDatasetConfig:
             raise InputError(f"n_points must be at least 16, got {self.n_points}")
         if not 0.0 <= self.context_fraction < 0.5:
             raise InputError(f"context_fraction must be in [0, 0.5), got {self.context_fraction}")
+        if not self.context_ring_m > 0:
+            raise InputError(f"context_ring_m must be positive, got {self.context_ring_m}")
+        if not 0.0 <= self.p_mask_leak <= 1.0:
+            raise InputError(f"p_mask_leak must be in [0, 1], got {self.p_mask_leak}")
         if self.samples_per_cabinet < 1:
             raise InputError(f"samples_per_cabinet must be at least 1, got {self.samples_per_cabinet}")
 
@@ -108,6 +124,7 @@ class FlowSample:
     axis_direction_cam: np.ndarray  # (3,) unit
     axis_point_cam: np.ndarray  # (3,) a point on a revolute axis; NaN for prismatic joints
     T_world_cam: np.ndarray  # (4, 4)
+    is_part: np.ndarray  # (N,) bool: the point is on the front (else context around it, flow 0)
 
     @property
     def revolute(self) -> bool:
@@ -276,7 +293,12 @@ class FrontViewRenderer:
         mujoco.mj_forward(self.model, self.data)
         self.place_camera(rng, target_front.name)
         frame = self.camera.capture()
-        points_cam, is_part = _masked_points(frame, self.model.body(target_front.name).id, rng, cfg)
+        coplanar = target_front.kind == "slider" or self.data.qpos[self.joint_qpos_adr(target_front.name)] == 0.0
+        closed_neighbours = [self.model.body(f.name).id for f in fronts if f is not target_front
+                             and self.data.qpos[self.joint_qpos_adr(f.name)] == 0.0]
+        leak = closed_neighbours if coplanar and rng.random() < cfg.p_mask_leak else []
+        points_cam, is_part, on_target = _masked_points(frame, self.model.body(target_front.name).id, rng, cfg,
+                                                        leak)
         if points_cam is None:
             return None
         truth = front_joint_truth(self.model, self.data, target_front.name)
@@ -286,25 +308,41 @@ class FrontViewRenderer:
                      else T_cam_world[:3, :3] @ truth.axis_point_world + T_cam_world[:3, 3])
         flow = articulation_flow(points_cam, axis_cam, point_cam)
         try:
-            flow_part, flow_scale = normalise_flow(flow[is_part])
+            flow_part, flow_scale = normalise_flow(flow[on_target])
         except InputError:  # every point on the hinge line: no direction to learn
             return None
         flow_cam = np.zeros_like(points_cam)
-        flow_cam[is_part] = flow_part
+        flow_cam[on_target] = flow_part
         return FlowSample(points_cam=points_cam.astype(np.float32), flow_cam=flow_cam.astype(np.float32),
                           flow_scale=flow_scale, kind=KIND_NAMES.index(target_front.kind),
                           joint_state=float(self.data.qpos[self.joint_qpos_adr(target_front.name)]),
                           axis_direction_cam=axis_cam,
                           axis_point_cam=np.full(3, np.nan) if point_cam is None else point_cam,
-                          T_world_cam=frame.T_world_cam)
+                          T_world_cam=frame.T_world_cam, is_part=is_part)
 
 
-def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatasetConfig):
-    """Back-projected, noisy, subsampled points of the mask (and of a ring of context pixels around it)."""
+def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatasetConfig, leak_candidates=()):
+    """``(points, is_part, on_target)``: back-projected, noisy, subsampled points of the mask and of a ring
+    of context pixels around it; whether each is in the mask; whether it is on the target front.
+
+    The mask is the target's pixels, plus, when ``leak_candidates`` (body ids) is not empty, the pixels
+    of one of them, drawn at random among those whose pixels touch the target's: the way a mask grown
+    on a plane runs into a coplanar neighbour across a gap that neither depth nor colour shows.
+    """
+    from scipy import ndimage
+
+    from screwgraph.perception.point_cloud import context_ring
+
     depth = frame.depth_m.astype(float)
-    mask = (frame.segmentation == body_id) & (depth > 0)
-    if mask.sum() < cfg.min_mask_px:
-        return None, None
+    target = (frame.segmentation == body_id) & (depth > 0)
+    if target.sum() < cfg.min_mask_px:
+        return None, None, None
+    mask = target
+    if len(leak_candidates):
+        touching = np.unique(frame.segmentation[ndimage.binary_dilation(target, iterations=4) & ~target])
+        touching = [int(b) for b in touching if b in set(leak_candidates)]
+        if touching:
+            mask = target | ((frame.segmentation == touching[int(rng.integers(len(touching)))]) & (depth > 0))
     noise_at_1m = rng.uniform(*cfg.depth_noise_at_1m_m)
     depth = depth + noise_at_1m * depth**2 * rng.normal(0.0, 1.0, depth.shape)
     n_context = int(round(cfg.context_fraction * cfg.n_points))
@@ -312,29 +350,17 @@ def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatas
     n_part = cfg.n_points - n_context
     chosen = part_px[rng.choice(len(part_px), n_part, replace=len(part_px) < n_part)]
     if n_context:
-        ring = _dilate(mask, 6) & ~mask & (frame.depth_m > 0)
-        ring_px = np.argwhere(ring)
+        ring_px = np.argwhere(context_ring(mask, frame.depth_m, frame.K, cfg.context_ring_m))
         if len(ring_px) == 0:
             ring_px = part_px
         chosen = np.vstack([chosen, ring_px[rng.choice(len(ring_px), n_context, replace=len(ring_px) < n_context)]])
     is_part = mask[chosen[:, 0], chosen[:, 1]]
+    on_target = target[chosen[:, 0], chosen[:, 1]]
     v, u = chosen[:, 0].astype(float), chosen[:, 1].astype(float)
     z = depth[chosen[:, 0], chosen[:, 1]]
     K = frame.K
     points = np.column_stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z])
-    return points, is_part
-
-
-def _dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-    out = mask.copy()
-    for _ in range(radius):
-        grown = out.copy()
-        grown[1:] |= out[:-1]
-        grown[:-1] |= out[1:]
-        grown[:, 1:] |= out[:, :-1]
-        grown[:, :-1] |= out[:, 1:]
-        out = grown
-    return out
+    return points, is_part, on_target
 
 
 def generate_samples(seed: int, n_samples: int, config: FlowDatasetConfig = FlowDatasetConfig(),
@@ -378,7 +404,7 @@ def generate_samples(seed: int, n_samples: int, config: FlowDatasetConfig = Flow
 # ----------------------------------------------------------------------------------------------- storage
 
 _ARRAY_FIELDS = ("points_cam", "flow_cam", "flow_scale", "kind", "joint_state", "axis_direction_cam",
-                 "axis_point_cam", "T_world_cam")
+                 "axis_point_cam", "T_world_cam", "is_part")
 
 
 def stack_samples(samples: list[FlowSample]) -> dict[str, np.ndarray]:

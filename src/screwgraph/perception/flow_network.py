@@ -187,27 +187,46 @@ class FeaturePropagation(nn.Module):
 
 
 class FlowNetwork(nn.Module):
-    """Per-point articulation flow (B, N, 3) of normalised points (B, N, 3); see the module docstring."""
+    """Per-point articulation flow (B, N, 3) of normalised points (B, N, 3); see the module docstring.
 
-    def __init__(self):
+    With ``part_indicator`` each point also carries one input feature, 1 on the clicked part and 0 on
+    the context around it (:class:`~screwgraph.perception.flow_dataset.FlowDatasetConfig`'s
+    ``context_fraction``); SA1's and the last propagation's MLPs take it with the coordinates.
+    ``context_points`` is how many of the :data:`NETWORK_POINTS` input points are context (0 without).
+    """
+
+    def __init__(self, part_indicator: bool = False, context_points: int = 0):
         super().__init__()
-        self.sa1 = SetAbstraction([3, 32, 32, 64])
+        if not 0 <= context_points < NETWORK_POINTS or (context_points and not part_indicator):
+            raise InputError(f"context_points must be in [0, {NETWORK_POINTS}) and needs part_indicator, "
+                             f"got {context_points}")
+        self.part_indicator, self.context_points = bool(part_indicator), int(context_points)
+        extra = 1 if part_indicator else 0
+        self.sa1 = SetAbstraction([3 + extra, 32, 32, 64])
         self.sa2 = SetAbstraction([3 + 64, 64, 64, 128])
         self.global_mlp = _mlp([3 + 128, 128, 192], dims=1)
         self.fuse_global = _mlp([192 + 128, 128], dims=1)
         self.fp1 = FeaturePropagation([128 + 64, 96])
-        self.fp0 = FeaturePropagation([96 + 3, 64, 64])
+        self.fp0 = FeaturePropagation([96 + 3 + extra, 64, 64])
         self.head = nn.Conv1d(64, 3, 1)
 
-    def forward(self, points_norm: torch.Tensor, geometry: PointGeometry | None = None) -> torch.Tensor:
+    def forward(self, points_norm: torch.Tensor, geometry: PointGeometry | None = None,
+                is_part: torch.Tensor | None = None) -> torch.Tensor:
+        """``is_part`` (B, N) bool: which points are on the part (default: all); ignored without
+        ``part_indicator``."""
         g = point_geometry(points_norm) if geometry is None else geometry
-        xyz1, f1 = self.sa1(points_norm, None, g.centres1, g.knn1)
+        fine, features = points_norm, None
+        if self.part_indicator:
+            features = (torch.ones(points_norm.shape[:2], dtype=points_norm.dtype) if is_part is None
+                        else is_part.to(points_norm.dtype))[..., None]
+            fine = torch.cat([points_norm, features], dim=-1)
+        xyz1, f1 = self.sa1(points_norm, features, g.centres1, g.knn1)
         xyz2, f2 = self.sa2(xyz1, f1, g.centres2, g.knn2)
         glob = self.global_mlp(torch.cat([xyz2, f2], dim=-1).transpose(1, 2)).max(dim=-1).values  # (B, C)
         f2 = torch.cat([glob[:, None].expand(-1, f2.shape[1], -1), f2], dim=-1)
         f2 = self.fuse_global(f2.transpose(1, 2)).transpose(1, 2)
         f1 = self.fp1(f2, f1, g.up1_idx, g.up1_weight)
-        f0 = self.fp0(f1, points_norm, g.up0_idx, g.up0_weight)
+        f0 = self.fp0(f1, fine, g.up0_idx, g.up0_weight)
         return self.head(f0.transpose(1, 2)).transpose(1, 2)
 
     def predict_flow(self, points_cam: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
@@ -236,31 +255,42 @@ class FlowNetwork(nn.Module):
         self.train(was_training)
         return flow_sub[0].numpy().astype(float)
 
-    def predict_flow_batch(self, clouds_cam: list[np.ndarray]) -> list[np.ndarray]:
+    def predict_flow_batch(self, clouds_cam: list[np.ndarray],
+                           contexts_cam: list[np.ndarray] | None = None) -> list[np.ndarray]:
         """:meth:`predict_flow` of several clouds of the same size (at most :data:`NETWORK_POINTS` points
         each, so none is subsampled) in one forward pass.
 
         Each cloud is normalised on its own and the network treats the samples of a batch independently
         (batch norm runs on its running statistics in evaluation mode), so the result equals calling
         :meth:`predict_flow` on each cloud; one pass over four 512-point clouds took 24 ms of CPU on this
-        machine, four passes 38 ms. Raises ``InputError`` for clouds of different sizes, of more than
-        ``NETWORK_POINTS`` or fewer than 16 points.
+        machine, four passes 38 ms. ``contexts_cam``: for a network with ``part_indicator``, one cloud of
+        context points per part cloud (all of one size), normalised together with it and marked as context;
+        only the part points' flow is returned. Raises ``InputError`` for clouds of different sizes, of
+        more than ``NETWORK_POINTS`` or fewer than 16 points (part and context together).
         """
         clouds = [np.asarray(c, dtype=float) for c in clouds_cam]
         if not clouds:
             return []
+        contexts = [np.zeros((0, 3))] * len(clouds) if contexts_cam is None else \
+            [np.asarray(c, dtype=float).reshape(-1, 3) for c in contexts_cam]
+        if len(contexts) != len(clouds) or len({len(c) for c in contexts}) != 1 or \
+                (len(contexts[0]) and not self.part_indicator):
+            raise InputError("contexts_cam needs one context cloud per part cloud, all of one size, and a "
+                             "network trained with context (part_indicator)")
         n = len(clouds[0])
         for c in clouds:
-            if c.ndim != 2 or c.shape[1] != 3 or len(c) != n or not 16 <= n <= NETWORK_POINTS:
+            if c.ndim != 2 or c.shape[1] != 3 or len(c) != n or not 16 <= n + len(contexts[0]) <= NETWORK_POINTS:
                 raise InputError(f"predict_flow_batch needs (N, 3) clouds of one size N, 16 <= N <= "
-                                 f"{NETWORK_POINTS}; got shapes {[c.shape for c in clouds]}")
-        batch = torch.as_tensor(np.stack([normalise_points(c)[0] for c in clouds]), dtype=torch.float32)
+                                 f"{NETWORK_POINTS} with the context; got shapes {[c.shape for c in clouds]}")
+        batch = torch.as_tensor(np.stack([normalise_points(np.vstack([c, x]))[0] for c, x in zip(clouds, contexts)]),
+                                dtype=torch.float32)
+        is_part = torch.arange(batch.shape[1])[None].expand(len(clouds), -1) < n
         was_training = self.training
         self.eval()
         with torch.no_grad():
-            flow = self(batch)
+            flow = self(batch, is_part=is_part)
         self.train(was_training)
-        return [f.numpy().astype(float) for f in flow]
+        return [f[:n].numpy().astype(float) for f in flow]
 
 
 def parameter_count(network: nn.Module) -> int:
@@ -286,7 +316,9 @@ def save_flow_network(network: FlowNetwork, path: str | Path, metadata: dict | N
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in network.state_dict().items()}
-    torch.save({"state_dict": state, "metadata": metadata or {}}, path)
+    metadata = {**(metadata or {}), "part_indicator": network.part_indicator,
+                "context_points": network.context_points}
+    torch.save({"state_dict": state, "metadata": metadata}, path)
     return path
 
 
@@ -301,12 +333,13 @@ def load_flow_network(path: str | Path | None = None) -> FlowNetwork:
                          f"`python -m screwgraph.perception.train_flow --out {path}`")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-        network = FlowNetwork()
+        metadata = checkpoint.get("metadata", {})
+        network = FlowNetwork(bool(metadata.get("part_indicator", False)), int(metadata.get("context_points", 0)))
         network.load_state_dict({k: v.float() if v.is_floating_point() else v
                                  for k, v in checkpoint["state_dict"].items()})
     except (KeyError, RuntimeError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: not flow-network weights ({exc})") from exc
-    network.metadata = checkpoint.get("metadata", {})
+    network.metadata = metadata
     return network.eval()
 
 

@@ -105,6 +105,41 @@ def depth_noise_m(depth_m: np.ndarray) -> float:
     return float(np.median(second)) / (0.6745 * math.sqrt(6.0)) if len(second) else 0.0
 
 
+def context_ring(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, width_m: float) -> np.ndarray:
+    """The pixels around ``mask``, outside it, whose points lie near the masked part: the surroundings
+    (carcass, frame, neighbouring fronts) that the flow network sees as context.
+
+    A pixel is in the ring when it has depth, is within ``width_m * fx / z`` pixels of the nearest masked
+    pixel with depth (``z``: the mask's median depth; at least one pixel), so that the band is about
+    ``width_m`` wide at any image size and distance, and its point is within ``2 * width_m`` of that
+    pixel's point: what shows behind a depth step (a wall, the far floor) is left out. Returns an
+    ``(h, w)`` bool image, all False for a mask without depth.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != depth_m.shape:
+        raise InputError(f"a mask must have the depth image's shape {depth_m.shape}, got {mask.shape}")
+    if not width_m > 0:
+        raise InputError(f"the context ring's width must be positive, got {width_m}")
+    has_depth = depth_m > 0
+    seed = mask & has_depth
+    ring = np.zeros_like(mask)
+    if not seed.any():
+        return ring
+    radius = max(1, int(round(width_m * float(K[0, 0]) / float(np.median(depth_m[seed])))))
+    rows, cols = np.nonzero(seed)
+    r0, r1 = max(rows.min() - radius, 0), min(rows.max() + radius + 1, mask.shape[0])
+    c0, c1 = max(cols.min() - radius, 0), min(cols.max() + radius + 1, mask.shape[1])
+    distance_px, (near_r, near_c) = ndimage.distance_transform_edt(~seed[r0:r1, c0:c1], return_indices=True)
+    candidate = (distance_px <= radius) & ~mask[r0:r1, c0:c1] & has_depth[r0:r1, c0:c1]
+    v, u = np.nonzero(candidate)
+    points = rays_cam_from_pixels(K, np.column_stack([u + c0, v + r0])) * depth_m[v + r0, u + c0][:, None]
+    nv, nu = near_r[v, u] + r0, near_c[v, u] + c0
+    nearest = rays_cam_from_pixels(K, np.column_stack([nu, nv])) * depth_m[nv, nu][:, None]
+    keep = np.linalg.norm(points - nearest, axis=1) <= 2.0 * width_m
+    ring[v[keep] + r0, u[keep] + c0] = True
+    return ring
+
+
 @dataclass(frozen=True)
 class MaskedCloud:
     """The points of the masked pixels that have depth, in the camera frame, with their pixels."""

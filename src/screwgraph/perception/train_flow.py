@@ -70,6 +70,9 @@ class PreparedData:
         self.points = torch.as_tensor(np.stack([normalise_points(p)[0] for p in points]), dtype=torch.float32)
         self.flow = torch.as_tensor(arrays["flow_cam"], dtype=torch.float32)
         self.kind = np.asarray(arrays["kind"], dtype=int)
+        self.is_part = torch.as_tensor(np.asarray(arrays["is_part"], dtype=bool))
+        #: context points per sample (the part's points come first; see flow_dataset)
+        self.context_points = int((~self.is_part).sum(axis=1).max()) if len(self.is_part) else 0
         parts = [point_geometry(self.points[i:i + batch_size]) for i in range(0, len(self.points), batch_size)]
         self.geometry = type(parts[0])(*(torch.cat(ts) for ts in zip(*parts)))
 
@@ -80,8 +83,8 @@ class PreparedData:
 def predict_prepared(network: FlowNetwork, data: PreparedData, batch_size: int = 128) -> torch.Tensor:
     network.eval()
     with torch.no_grad():
-        out = [network(data.points[i:i + batch_size], data.geometry.select(slice(i, i + batch_size)))
-               for i in range(0, len(data), batch_size)]
+        out = [network(data.points[i:i + batch_size], data.geometry.select(slice(i, i + batch_size)),
+                       data.is_part[i:i + batch_size]) for i in range(0, len(data), batch_size)]
     return torch.cat(out)
 
 
@@ -129,6 +132,11 @@ class TrainConfig:
     seed: int = 0
 
 
+def new_network(context_points: int) -> FlowNetwork:
+    """An untrained network for samples with ``context_points`` context points each."""
+    return FlowNetwork(part_indicator=context_points > 0, context_points=context_points)
+
+
 def _mirror(points: torch.Tensor, flow: torch.Tensor, generator: torch.Generator, p: float):
     flip = torch.rand(points.shape[0], generator=generator) < p
     sign = torch.ones(points.shape[0], 1, 3)
@@ -137,10 +145,11 @@ def _mirror(points: torch.Tensor, flow: torch.Tensor, generator: torch.Generator
 
 
 def train_flow_network(train: PreparedData, val: PreparedData, config: TrainConfig, log=print):
-    """Train a fresh :class:`FlowNetwork`; returns ``(best network, per-epoch history)``."""
+    """Train a fresh :class:`FlowNetwork` (with the part indicator when the data has context points);
+    returns ``(best network, per-epoch history)``."""
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    network = FlowNetwork()
+    network = new_network(train.context_points)
     optimiser = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
     steps_per_epoch = math.ceil(len(train) / config.batch_size)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=config.learning_rate,
@@ -155,7 +164,8 @@ def train_flow_network(train: PreparedData, val: PreparedData, config: TrainConf
             if len(rows) < 2:  # batch norm needs two samples
                 continue
             points, flow = _mirror(train.points[rows], train.flow[rows], generator, config.mirror_probability)
-            loss = flow_loss(network(points, train.geometry.select(rows)), flow, config.cosine_weight)
+            predicted = network(points, train.geometry.select(rows), train.is_part[rows])
+            loss = flow_loss(predicted, flow, config.cosine_weight)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -221,6 +231,8 @@ def main(argv=None) -> int:
     parser.add_argument("--lr", type=float, default=TrainConfig.learning_rate)
     parser.add_argument("--cosine-weight", type=float, default=TrainConfig.cosine_weight)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--context-fraction", type=float, default=FlowDatasetConfig.context_fraction,
+                        help="fraction of each sample's points taken from a ring around the part (0: none)")
     parser.add_argument("--data-dir", default="results/flow-data", help="dataset cache (generated when missing)")
     parser.add_argument("--log-dir", default="results/flow-training")
     parser.add_argument("--threads", type=int, default=1,
@@ -231,7 +243,11 @@ def main(argv=None) -> int:
         raise SystemExit("--samples must be at least 2, --val-samples and --epochs at least 1")
     torch.set_num_threads(args.threads)
     prefer_single_thread_rendering()
-    data_config, log_dir, t_start = FlowDatasetConfig(), Path(args.log_dir), time.perf_counter()
+    try:
+        data_config = FlowDatasetConfig(context_fraction=args.context_fraction)
+    except InputError as error:
+        raise SystemExit(f"--context-fraction: {error}") from None
+    log_dir, t_start = Path(args.log_dir), time.perf_counter()
     log_dir.mkdir(parents=True, exist_ok=True)
     print(f"dataset: {args.samples} training + {args.val_samples} validation samples in {args.data_dir}", flush=True)
     train_arrays, t_train = _load_or_generate(Path(args.data_dir), args.seed, args.samples, data_config,
@@ -242,7 +258,8 @@ def main(argv=None) -> int:
     train, val = PreparedData(train_arrays), PreparedData(val_arrays)
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                          cosine_weight=args.cosine_weight, seed=args.seed)
-    print(f"training FlowNetwork ({parameter_count(FlowNetwork())} parameters), {asdict(config)}", flush=True)
+    print(f"training FlowNetwork ({parameter_count(new_network(train.context_points))} parameters, "
+          f"{train.context_points} context points per sample), {asdict(config)}", flush=True)
     t0 = time.perf_counter()
     network, history = train_flow_network(train, val, config, log=lambda s: print(s, flush=True))
     t_fit = time.perf_counter() - t0
@@ -258,7 +275,8 @@ def main(argv=None) -> int:
         result["unseen"] = {"seed": unseen_seed, **asdict(evaluation)}
         print(f"unseen cabinets (seed {unseen_seed}, {args.unseen_samples} views): {evaluation.line()}", flush=True)
     metadata = {"val_cosine": best["val_cosine"], "val_rmse": best["val_rmse"], "epoch": best["epoch"],
-                "train_samples": len(train), "seed": args.seed, "n_points": data_config.n_points}
+                "train_samples": len(train), "seed": args.seed, "n_points": data_config.n_points,
+                "context_fraction": data_config.context_fraction, "context_ring_m": data_config.context_ring_m}
     path = save_flow_network(network, args.out, metadata)
     result["weights"] = {"path": str(path), "bytes": path.stat().st_size}
     result["total_seconds"] = time.perf_counter() - t_start

@@ -13,14 +13,19 @@ The stages, each timed (:attr:`VisionPrior.timings_s`, seconds of wall time):
 
 1. ``segment``: the mask of the part under the click
    (:func:`~screwgraph.perception.click_segmentation.segment_click`, ``geometric`` by default);
-2. ``cloud``: its pixels with depth back-projected into the OpenCV camera frame
+2. ``network_load``: loading the committed weights, the first time only (0 afterwards);
+3. ``cloud``: its pixels with depth back-projected into the OpenCV camera frame
    (:func:`~screwgraph.perception.point_cloud.masked_cloud`), then ``n_subsets`` disjoint random
    subsets (seeded) of ``subset_points`` each drawn from them: by default 4 of
    :data:`~screwgraph.perception.flow_network.NETWORK_POINTS` = 512, the number every training sample
    of the network had (``FlowDatasetConfig.n_points``), so each pass sees a cloud like those it was
    trained on, and at most 2,048 points go to the network (a mask has 7,000-33,000 on the default
-   scene). A part with fewer points gets fewer subsets (at least one, of all its points);
-3. ``network_load``: loading the committed weights, the first time only (0 afterwards);
+   scene). A part with fewer points gets fewer subsets (at least one, of all its points). A network
+   trained with context (``network.context_points`` > 0, the committed one: 128) gets that many of
+   each subset's points from the ring of pixels around the mask
+   (:func:`~screwgraph.perception.point_cloud.context_ring`, as wide as in training), drawn at random,
+   and the rest from the mask; only the mask points' flow is kept (``points_cam``, ``flow_cam``). With
+   no ring pixels (a mask that fills its surroundings) every point comes from the mask;
 4. ``network``: the articulation flow of each subset, camera frame, in one batch
    (:meth:`~screwgraph.perception.flow_network.FlowNetwork.predict_flow_batch`), on one torch thread
    (:data:`NETWORK_THREADS`): the network's operations on 512 points are too small to gain from more,
@@ -34,6 +39,10 @@ The stages, each timed (:attr:`VisionPrior.timings_s`, seconds of wall time):
 5. ``fit``: the twist prior with its covariance
    (:func:`~screwgraph.perception.affordance_prior.prior_from_flow`, its default method unless one is
    given), moved into the world frame with ``T_world_cam``.
+
+The whole call runs with numpy's and scipy's OpenBLAS on :data:`BLAS_THREADS` (one) thread, restored
+afterwards (:func:`~screwgraph.perception.blas_threads.limited_blas_threads`): its matrix products are
+small, and with two BLAS threads each one waits for the other core whenever another job keeps it busy.
 
 A click that cannot give a prior (outside the image, on the background or the floor, on a
 pixel without depth, a mask that is empty, flow without motion) does not raise: the result has
@@ -53,15 +62,18 @@ from screwgraph.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.affordance_prior import AffordanceFit, AffordanceFitConfig, prior_from_flow
+from screwgraph.perception.blas_threads import limited_blas_threads
 from screwgraph.perception.click_segmentation import GeometricSegmentationConfig, segment_click
-from screwgraph.perception.point_cloud import masked_cloud, transform_points
+from screwgraph.perception.point_cloud import context_ring, masked_cloud, transform_points
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.screw import JointType
 
 #: The stages, in the order they run (keys of :attr:`VisionPrior.timings_s`, with ``total``).
-STAGES = ("segment", "cloud", "network_load", "network", "fit")
+STAGES = ("segment", "network_load", "cloud", "network", "fit")
 #: Torch threads for the network's forward pass (restored afterwards).
 NETWORK_THREADS = 1
+#: OpenBLAS threads (numpy's and scipy's) during the call, restored afterwards (see blas_threads).
+BLAS_THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -74,7 +86,8 @@ class VisionPrior:
         mask: (h, w) bool, the clicked part's mask.
         n_mask_pixels: masked pixels with depth (0 without a mask).
         grasp_point_cam: (3,) the clicked pixel's point, OpenCV camera frame (m).
-        points_cam: (N, 3) the points given to the network (its subsets, concatenated), camera frame (m).
+        points_cam: (N, 3) the mask points given to the network (its subsets, concatenated), camera frame (m).
+        context_points_cam: (M, 3) the context points given with them (M = 0 without context).
         flow_cam: (N, 3) their predicted flow, camera frame (the longest vector about 1).
         fit: the affordance fit (type, twists and covariances in camera and world frames).
         prior: ``fit.to_twist_prior("network")``, world frame; None when the pipeline failed.
@@ -90,6 +103,7 @@ class VisionPrior:
     n_mask_pixels: int = 0
     grasp_point_cam: np.ndarray | None = None
     points_cam: np.ndarray | None = None
+    context_points_cam: np.ndarray | None = None
     flow_cam: np.ndarray | None = None
     fit: AffordanceFit | None = None
     prior: TwistPrior | None = None
@@ -169,32 +183,48 @@ def vision_prior(frame: RGBDFrame, click_uv, T_world_cam: np.ndarray | None = No
         return VisionPrior(click, backend, T, timings_s=timings, failure=failure, **partial)
 
     try:
-        t = time.perf_counter()
-        part = segment_click(frame, click[0], click[1], backend=backend, config=segmentation_config,
-                             sam_checkpoint=sam_checkpoint)
-        timings["segment"] = time.perf_counter() - t
-        t = time.perf_counter()
-        cloud = masked_cloud(frame, part.mask)
-        subsets = _subsets(len(cloud), n_subsets, subset_points, np.random.default_rng(seed))
-        points = cloud.points_cam[np.concatenate(subsets)]
-        timings["cloud"] = time.perf_counter() - t
-        partial.update(mask=part.mask, n_mask_pixels=len(cloud), grasp_point_cam=part.grasp_point_cam,
-                       points_cam=points)
-        t = time.perf_counter()
-        net = _committed_network() if network is None else network
-        timings["network_load"] = time.perf_counter() - t
-        t = time.perf_counter()
-        flow = _predict_flow(net, [cloud.points_cam[s] for s in subsets])
-        timings["network"] = time.perf_counter() - t
-        partial["flow_cam"] = flow
-        t = time.perf_counter()
-        kwargs = {} if method is None else {"method": method}
-        fit = prior_from_flow(points, flow, T, part.grasp_point_cam, config=fit_config, **kwargs)
-        timings["fit"] = time.perf_counter() - t
+        with limited_blas_threads(BLAS_THREADS):
+            fit = _run_stages(frame, click, backend, method, n_subsets, subset_points, seed, network,
+                              segmentation_config, fit_config, sam_checkpoint, T, timings, partial)
     except PerceptionError as error:
         return finish(str(error))
     partial.update(fit=fit, prior=fit.to_twist_prior("network"))
     return finish()
+
+
+def _run_stages(frame, click, backend, method, n_subsets, subset_points, seed, network, segmentation_config,
+                fit_config, sam_checkpoint, T, timings: dict, partial: dict) -> AffordanceFit:
+    """The stages of :func:`vision_prior`, filling ``timings`` and ``partial`` as they go."""
+    t = time.perf_counter()
+    part = segment_click(frame, click[0], click[1], backend=backend, config=segmentation_config,
+                         sam_checkpoint=sam_checkpoint)
+    timings["segment"] = time.perf_counter() - t
+    t = time.perf_counter()
+    net = _committed_network() if network is None else network
+    timings["network_load"] = time.perf_counter() - t
+    t = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    cloud = masked_cloud(frame, part.mask)
+    context = _context_cloud(frame, part.mask, net)
+    n_context = min(int(getattr(net, "context_points", 0)), subset_points - 16) if len(context) else 0
+    subsets = _subsets(len(cloud), n_subsets, subset_points - n_context, rng)
+    clouds = [cloud.points_cam[s] for s in subsets]
+    contexts = [context[rng.choice(len(context), n_context, replace=len(context) < n_context)]
+                for _ in subsets] if n_context else None
+    points = np.concatenate(clouds)
+    timings["cloud"] = time.perf_counter() - t
+    partial.update(mask=part.mask, n_mask_pixels=len(cloud), grasp_point_cam=part.grasp_point_cam,
+                   points_cam=points,
+                   context_points_cam=np.zeros((0, 3)) if contexts is None else np.concatenate(contexts))
+    t = time.perf_counter()
+    flow = _predict_flow(net, clouds, contexts)
+    timings["network"] = time.perf_counter() - t
+    partial["flow_cam"] = flow
+    t = time.perf_counter()
+    kwargs = {} if method is None else {"method": method}
+    fit = prior_from_flow(points, flow, T, part.grasp_point_cam, config=fit_config, **kwargs)
+    timings["fit"] = time.perf_counter() - t
+    return fit
 
 
 def _subsets(n_points: int, n_subsets: int, subset_points: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -205,10 +235,21 @@ def _subsets(n_points: int, n_subsets: int, subset_points: int, rng: np.random.G
     return np.array_split(order, count)
 
 
-def _predict_flow(network, clouds_cam: list[np.ndarray]) -> np.ndarray:
-    """The flow of each cloud, concatenated, with the network on :data:`NETWORK_THREADS` torch threads:
-    in one batch when the clouds are of one size the network takes whole (:func:`_subsets` makes them so),
-    else cloud by cloud."""
+def _context_cloud(frame: RGBDFrame, mask: np.ndarray, network) -> np.ndarray:
+    """The points of the ring around ``mask`` that ``network`` was trained to see as context ((0, 3) for
+    a network without context)."""
+    if not getattr(network, "context_points", 0):
+        return np.zeros((0, 3))
+    from screwgraph.perception.flow_dataset import FlowDatasetConfig
+
+    width = float(getattr(network, "metadata", {}).get("context_ring_m", FlowDatasetConfig.context_ring_m))
+    return masked_cloud(frame, context_ring(mask, frame.depth_m, frame.K, width)).points_cam
+
+
+def _predict_flow(network, clouds_cam: list[np.ndarray], contexts_cam: list[np.ndarray] | None = None) -> np.ndarray:
+    """The flow of each cloud (with its context cloud, if any), concatenated, with the network on
+    :data:`NETWORK_THREADS` torch threads: in one batch when the clouds are of one size the network takes
+    whole (:func:`_subsets` makes them so), else cloud by cloud."""
     import torch
 
     from screwgraph.perception.flow_network import NETWORK_POINTS
@@ -216,8 +257,9 @@ def _predict_flow(network, clouds_cam: list[np.ndarray]) -> np.ndarray:
     threads = torch.get_num_threads()
     torch.set_num_threads(NETWORK_THREADS)
     try:
-        if len({len(c) for c in clouds_cam}) == 1 and len(clouds_cam[0]) <= NETWORK_POINTS:
-            return np.concatenate(network.predict_flow_batch(clouds_cam))
+        n_context = 0 if contexts_cam is None else len(contexts_cam[0])
+        if len({len(c) for c in clouds_cam}) == 1 and len(clouds_cam[0]) + n_context <= NETWORK_POINTS:
+            return np.concatenate(network.predict_flow_batch(clouds_cam, contexts_cam))
         return np.concatenate([network.predict_flow(points) for points in clouds_cam])
     finally:
         torch.set_num_threads(threads)

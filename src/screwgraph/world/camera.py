@@ -37,6 +37,19 @@ D435_FOVY_DEG = 42.5
 _R_MUJOCO_CV = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes expressed in MuJoCo camera axes
 
 
+def add_depth_noise(depth_m: np.ndarray, std_at_1m_m: float, rng: np.random.Generator,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """``depth + std_at_1m_m z^2 N(0, 1)`` on the pixels with depth (> 0), at least 0.1 mm: the noise of a
+    stereo depth camera, growing with the distance squared. Written into ``out`` (a copy of ``depth_m``
+    by default) and returned."""
+    depth = np.array(depth_m, copy=True) if out is None else out
+    if std_at_1m_m > 0:
+        hit = depth > 0
+        sigma = std_at_1m_m * depth[hit] ** 2
+        depth[hit] = np.maximum(depth[hit] + rng.normal(0.0, 1.0, hit.sum()) * sigma, 1e-4)
+    return depth
+
+
 def intrinsics_from_fovy(fovy_deg: float, width_px: int, height_px: int) -> np.ndarray:
     """The 3x3 pinhole matrix K of a MuJoCo camera (square pixels, centred principal point)."""
     f = (height_px / 2.0) / math.tan(math.radians(fovy_deg) / 2.0)
@@ -121,11 +134,7 @@ class SimCamera:
     def _finish_depth(self, depth: np.ndarray) -> np.ndarray:
         far_m = self._model.vis.map.zfar * self._model.stat.extent
         depth[depth >= 0.999 * far_m] = 0.0
-        if self._noise_at_1m_m > 0:
-            hit = depth > 0
-            sigma = self._noise_at_1m_m * depth[hit] ** 2
-            depth[hit] = np.maximum(depth[hit] + self._rng.normal(0.0, 1.0, hit.sum()) * sigma, 1e-4)
-        return depth
+        return add_depth_noise(depth, self._noise_at_1m_m, self._rng, out=depth)
 
     def _body_ids(self, seg: np.ndarray) -> np.ndarray:
         objid, objtype = seg[..., 0], seg[..., 1]
