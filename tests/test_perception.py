@@ -466,7 +466,9 @@ def test_only_a_low_horizontal_plane_is_refused_as_the_floor():
 
 
 def test_limited_blas_threads_sets_one_thread_inside_and_restores_the_count():
-    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS too)
+    import importlib
+
+    importlib.import_module("scipy.linalg")  # loads scipy's OpenBLAS too
 
     from screwgraph.perception.blas_threads import limited_blas_threads, openblas_libraries, set_blas_threads
 

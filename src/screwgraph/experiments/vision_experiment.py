@@ -21,11 +21,16 @@ Views are grouped by how far the front is open: ``visible`` (at least ``--visibl
 ``--visible-cm`` for a slide: a 10 deg door's free edge stands 5-10 cm out of its neighbours' plane and
 shows its edge and the carcass behind it, a drawer 5 cm out shows its box), ``ajar`` (open, less than
 that) and ``closed``. Closed side-hinged doors and sliding doors are look-alikes (a door sliding to one
-side has its handle where a door hinged on that side has it): :func:`look_alike_table` gives the
-balanced accuracy with which the prior tells each pair apart; 50 % is chance.
+side has its handle where a door hinged on that side has it):
+:func:`~screwgraph.experiments.vision_tables.look_alike_table` gives the balanced accuracy with which the
+prior tells each pair apart; 50 % is chance.
 
 Writes ``results.json`` (configuration, every view's record, the summaries), ``results.md`` (the tables
 printed on stdout) and ``vision.png`` into ``--out``; progress goes to stderr.
+
+This module holds the configuration and the running of the experiment (rendering, the pipeline on each
+view, the records); the summary tables are in :mod:`~screwgraph.experiments.vision_tables`, the Markdown
+and the figure in :mod:`~screwgraph.experiments.vision_report`. Their names are re-exported here.
 """
 
 from __future__ import annotations
@@ -40,18 +45,20 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.experiments.vision_metrics import (MAX_AXIS_ERROR_DEG, balanced_accuracy, flow_score, pooled_rmse,
-                                                   score_prior, wilson_interval)
+from screwgraph.experiments.vision_metrics import flow_score, score_prior
+from screwgraph.experiments.vision_report import (TARGET_MEDIAN_AXIS_DEG, TARGET_TYPE_ACCURACY, markdown,
+                                                  plot)
+from screwgraph.experiments.vision_tables import (GROUPS, LOOK_ALIKES, better_method, look_alike_table, summarise,
+                                                  summary_tables)
 from screwgraph.experiments.vision_views import ViewConfig, VisionView, generate_views, joint_visible
 from screwgraph.perception.flow_dataset import KIND_NAMES
 
+__all__ = ["GROUPS", "LOOK_ALIKES", "MASKS", "TARGET_MEDIAN_AXIS_DEG", "TARGET_TYPE_ACCURACY",
+           "VisionExperimentConfig", "better_method", "check_unseen_seed", "evaluate_view", "look_alike_table",
+           "markdown", "plot", "run_from_args", "run_vision_experiment", "summarise", "summary_tables",
+           "true_flow_of_points", "view_group"]
+
 MASKS = ("geometric", "oracle")
-GROUPS = ("visible", "ajar", "closed")
-#: Look-alike pairs: a door hinged on one side and a sliding door that slides to that side.
-LOOK_ALIKES = (("left", "left"), ("right", "right"))
-#: The issue's targets on views whose joint is visible: type accuracy and median axis error.
-TARGET_TYPE_ACCURACY = 0.9
-TARGET_MEDIAN_AXIS_DEG = 5.0
 
 
 @dataclass(frozen=True)
@@ -153,241 +160,6 @@ def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> 
                         view.axis_point_world, grasp_world)
         record["methods"][method] = {"joint_type": fit.joint_type.value, **asdict(s)}
     return record
-
-
-# ------------------------------------------------------------------------------------------- summaries
-
-def _finite(values) -> np.ndarray:
-    a = np.asarray([v for v in values if v is not None], dtype=float)
-    return a[np.isfinite(a)]
-
-
-def _accuracy(records, method: str, key: str) -> dict:
-    """Count, rate and Wilson interval of ``key`` (type_right / joint_right); a failure counts as wrong."""
-    n = len(records)
-    k = sum(bool((r["methods"][method] or {}).get(key, False)) for r in records)
-    lo, hi = wilson_interval(k, n)
-    return {"k": k, "n": n, "rate": k / n if n else math.nan, "ci95": [lo, hi]}
-
-
-def summarise(records: list[dict], rows) -> dict:
-    """Per (kind, group) row and method: flow scores, accuracies and axis errors."""
-    from screwgraph.experiments.vision_metrics import FlowScore
-    from screwgraph.perception.affordance_prior import METHODS
-
-    flows = [FlowScore(**r["flow"]) for r in rows if r.get("flow")]
-    cos = _finite(f.cosine_mean for f in flows)
-    out = {"n": len(rows), "failures": sum(bool(r.get("mask_failed", r["failure"] is not None)) for r in rows),
-           "mask_iou_median": float(np.median([r["mask_iou"] for r in rows])) if rows else math.nan,
-           "flow_cosine_mean": float(cos.mean()) if len(cos) else math.nan,
-           "flow_rmse": pooled_rmse(flows), "methods": {}}
-    for method in METHODS:
-        scored = [r["methods"][method] for r in rows if r["methods"][method] and "type_right" in r["methods"][method]]
-        errors = _finite(s["axis_error_deg"] for s in scored)
-        offsets = _finite(s["axis_offset_m"] for s in scored)
-        out["methods"][method] = {
-            "type": _accuracy(rows, method, "type_right"), "joint": _accuracy(rows, method, "joint_right"),
-            "axis_error_deg_median": float(np.median(errors)) if len(errors) else math.nan,
-            "axis_error_deg_mean": float(errors.mean()) if len(errors) else math.nan,
-            "axis_offset_cm_median": 100 * float(np.median(offsets)) if len(offsets) else math.nan,
-            "n_axis": int(len(errors))}
-    return out
-
-
-def summary_tables(records: list[dict]) -> dict:
-    """Summaries per kind and group, per group over all kinds, and the look-alike comparison."""
-    per_kind = {kind: {g: summarise(records, [r for r in records if r["kind"] == kind and r["group"] == g])
-                       for g in GROUPS} for kind in KIND_NAMES}
-    per_group = {g: summarise(records, [r for r in records if r["group"] == g]) for g in GROUPS}
-    return {"per_kind": per_kind, "per_group": per_group, "look_alikes": look_alike_table(records)}
-
-
-def look_alike_table(records: list[dict]) -> dict:
-    """On closed fronts: how well each method tells a side-hinged door from the sliding door that looks
-    like it (type right: revolute for the door, prismatic for the slider), as a balanced accuracy with
-    an approximate 95 % interval; per pair, and pooled (doors of both sides against sliders of both)."""
-    from screwgraph.perception.affordance_prior import METHODS
-
-    closed = [r for r in records if r["group"] == "closed"]
-    pairs = {}
-    for door, side in LOOK_ALIKES:
-        sliders = [r for r in closed if r["kind"] == "slider" and r["slide_to"] == side]
-        pairs[f"{door} door / slider to the {side}"] = ([r for r in closed if r["kind"] == door], sliders)
-    pairs["pooled"] = ([r for r in closed if r["kind"] in ("left", "right")],
-                       [r for r in closed if r["kind"] == "slider"])
-    out = {}
-    for name, (doors, sliders) in pairs.items():
-        out[name] = {"n_doors": len(doors), "n_sliders": len(sliders), "methods": {}}
-        for method in METHODS:
-            row = {}
-            for key in ("type_right", "joint_right"):
-                kd = sum(bool((r["methods"][method] or {}).get(key)) for r in doors)
-                ks = sum(bool((r["methods"][method] or {}).get(key)) for r in sliders)
-                acc, lo, hi = balanced_accuracy(kd, len(doors), ks, len(sliders))
-                row[key] = {"doors_right": kd, "sliders_right": ks, "balanced_accuracy": acc, "ci95": [lo, hi]}
-            out[name]["methods"][method] = row
-    return out
-
-
-def better_method(tables: dict) -> str:
-    """The method with more ``joint right`` on the visible views (then more ``type right``, then the
-    smaller median axis error)."""
-    from screwgraph.perception.affordance_prior import METHODS
-
-    visible = tables["per_group"]["visible"]["methods"]
-
-    def key(method):
-        m = visible[method]
-        error = m["axis_error_deg_median"]
-        return (-m["joint"]["k"], -m["type"]["k"], error if math.isfinite(error) else math.inf)
-
-    return min(METHODS, key=key)
-
-
-# -------------------------------------------------------------------------------------------- report
-
-def _pct(acc: dict) -> str:
-    if not acc["n"]:
-        return "-"
-    lo, hi = acc["ci95"]
-    return f"{100 * acc['rate']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f})"
-
-
-def _balanced(d: dict) -> str:
-    if not math.isfinite(d["balanced_accuracy"]):
-        return "-"
-    return f"{100 * d['balanced_accuracy']:.0f} % ({100 * d['ci95'][0]:.0f}-{100 * d['ci95'][1]:.0f})"
-
-
-def _num(x: float, fmt: str = ".1f") -> str:
-    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
-
-
-def _table_rows(tables: dict):
-    """(label, group, summary) of each table row: every kind and group with views, then each group pooled."""
-    for kind in KIND_NAMES:
-        for g in GROUPS:
-            if tables["per_kind"][kind][g]["n"]:
-                yield kind, g, tables["per_kind"][kind][g]
-    for g in GROUPS:
-        yield "**all**", g, tables["per_group"][g]
-
-
-def markdown(results: dict) -> str:
-    """The tables of ``results`` (what :func:`run_vision_experiment` returns) as Markdown."""
-    from screwgraph.perception.affordance_prior import METHODS
-
-    t, cfg = results["tables"], results["config"]
-    lines = [f"# Vision prior on unseen cabinets ({cfg['mask']} mask)", "",
-             f"{results['n_views']} views ({cfg['views']['views_per_kind']} per kind) of cabinets of stream "
-             f"{cfg['views']['seed']} (the network trained on stream {results['network_train_seed']}); "
-             f"visible: open >= {cfg['visible_deg']:g} deg or >= {100 * cfg['visible_m']:g} cm. Accuracies with "
-             f"95 % Wilson intervals; a view without a prior (no mask, or a failed fit) counts as wrong. Axis "
-             f"errors over the views "
-             f"whose type is right. {results['wall_time_s']:.0f} s.", "",
-             "## Flow network (moving points) and mask", "",
-             "| kind | group | views | mask IoU (median) | flow cosine | flow RMSE | mask failures |",
-             "|---|---|---|---|---|---|---|"]
-    for label, g, s in _table_rows(t):
-        lines.append(f"| {label} | {g} | {s['n']} | {_num(s['mask_iou_median'], '.3f')} | "
-                     f"{_num(s['flow_cosine_mean'], '.3f')} | {_num(s['flow_rmse'], '.3f')} | {s['failures']} |")
-    for method in METHODS:
-        lines += ["", f"## Prior: `{method}` fit", "",
-                  "| kind | group | views | type right | joint right | axis error median / mean (deg) | "
-                  "hinge offset at grasp, median (cm) |",
-                  "|---|---|---|---|---|---|---|"]
-        for label, g, s in _table_rows(t):
-            m = s["methods"][method]
-            lines.append(f"| {label} | {g} | {s['n']} | {_pct(m['type'])} | {_pct(m['joint'])} | "
-                         f"{_num(m['axis_error_deg_median'])} / {_num(m['axis_error_deg_mean'])} | "
-                         f"{_num(m['axis_offset_cm_median'])} |")
-    lines += ["", "## Closed look-alikes: door or sliding door?", "",
-              "Balanced accuracy (the mean of the doors' and the sliders' accuracy; 50 % is chance) with an "
-              "approximate 95 % interval.", "",
-              "| pair | doors | sliders | method | type right: doors, sliders | balanced accuracy (type) | "
-              "balanced accuracy (joint right) |",
-              "|---|---|---|---|---|---|---|"]
-    for name, pair in t["look_alikes"].items():
-        for method in METHODS:
-            ty, jo = pair["methods"][method]["type_right"], pair["methods"][method]["joint_right"]
-            lines.append(f"| {name} | {pair['n_doors']} | {pair['n_sliders']} | {method} | "
-                         f"{ty['doors_right']}, {ty['sliders_right']} | {_balanced(ty)} | {_balanced(jo)} |")
-    v = t["per_group"]["visible"]["methods"]
-    lines += ["", "## Targets (joint visible)", "",
-              "Pooled over the visible views, and the mean over the six kinds of each kind's rate (the kinds "
-              "have different numbers of visible views).", "",
-              "| method | type right (target >= 90 %) | type right, mean over kinds | joint right | "
-              "median axis error (target <= 5 deg) | met |", "|---|---|---|---|---|---|"]
-    for method in METHODS:
-        m = v[method]
-        rates = [t["per_kind"][k]["visible"]["methods"][method]["type"]["rate"] for k in KIND_NAMES
-                 if t["per_kind"][k]["visible"]["n"]]
-        met = m["type"]["rate"] >= TARGET_TYPE_ACCURACY and m["axis_error_deg_median"] <= TARGET_MEDIAN_AXIS_DEG
-        mean_rate = 100 * float(np.mean(rates)) if rates else math.nan
-        lines.append(f"| {method} | {_pct(m['type'])} | {_num(mean_rate, '.0f')} % | "
-                     f"{_pct(m['joint'])} | {_num(m['axis_error_deg_median'])} | {'yes' if met else 'no'} |")
-    lines += ["", f"Better method on the visible views (more joint right, then type right, then smaller median "
-                  f"axis error): **{results['better_method']}**. `joint right` needs the axis within "
-                  f"{MAX_AXIS_ERROR_DEG:g} deg.", ""]
-    return "\n".join(lines)
-
-
-def plot(results: dict, path: Path) -> Path:
-    """Type accuracy per kind and group, axis errors of the visible views and the look-alike test."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from screwgraph.perception.affordance_prior import METHODS
-
-    t = results["tables"]
-    method = results["better_method"]
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6))
-    ax = axes[0]
-    x = np.arange(len(KIND_NAMES))
-    for i, g in enumerate(GROUPS):
-        acc = [t["per_kind"][k][g]["methods"][method]["type"] for k in KIND_NAMES]
-        rate = np.array([a["rate"] if a["n"] else np.nan for a in acc])
-        lo = np.array([a["ci95"][0] if a["n"] else np.nan for a in acc])
-        hi = np.array([a["ci95"][1] if a["n"] else np.nan for a in acc])
-        ax.bar(x + (i - 1) * 0.27, 100 * rate, 0.27, label=g,
-               yerr=100 * np.clip(np.vstack([rate - lo, hi - rate]), 0, None), capsize=2)
-    ax.axhline(100 * TARGET_TYPE_ACCURACY, color="k", ls=":", lw=1)
-    ax.set(xticks=x, xticklabels=KIND_NAMES, ylabel="type right (%)", ylim=(0, 105),
-           title=f"joint type of the prior ({method} fit)")
-    ax.legend(fontsize=8)
-    ax = axes[1]
-    visible = [r for r in results["records"] if r["group"] == "visible"]
-    data, labels = [], []
-    for kind in KIND_NAMES:
-        for m in METHODS:
-            errors = _finite((r["methods"][m] or {}).get("axis_error_deg") for r in visible if r["kind"] == kind)
-            data.append(np.maximum(errors, 0.1) if len(errors) else np.array([np.nan]))
-            labels.append(f"{kind}\n{m.replace('_', '-')}")
-    ax.boxplot(data, showfliers=True, flierprops={"markersize": 2})
-    ax.axhline(TARGET_MEDIAN_AXIS_DEG, color="k", ls=":", lw=1)
-    ax.set_yscale("log")
-    ax.set_ylim(0.1, 100)
-    ax.set_xticks(np.arange(1, len(labels) + 1), labels, fontsize=6)
-    ax.set(ylabel="axis error (deg; below 0.1 drawn at 0.1)", title="axis error, joint visible, type right")
-    ax = axes[2]
-    names = list(t["look_alikes"])
-    for i, m in enumerate(METHODS):
-        ba = [t["look_alikes"][n]["methods"][m]["type_right"] for n in names]
-        acc = np.array([b["balanced_accuracy"] for b in ba])
-        lo, hi = np.array([b["ci95"][0] for b in ba]), np.array([b["ci95"][1] for b in ba])
-        yerr = 100 * np.clip(np.vstack([acc - lo, hi - acc]), 0, None)
-        ax.errorbar(np.arange(len(names)) + (i - 0.5) * 0.2, 100 * acc, yerr=yerr, fmt="o", capsize=3, label=m)
-    ax.axhline(50, color="k", ls=":", lw=1)
-    ax.set(xticks=np.arange(len(names)), ylim=(0, 100), ylabel="balanced accuracy (%)",
-           title="closed look-alikes: door or slider?")
-    ax.set_xticklabels([n.replace(" / ", "\nvs ") for n in names], fontsize=7)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 # -------------------------------------------------------------------------------------------- driver
