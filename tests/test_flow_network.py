@@ -98,6 +98,27 @@ def test_dataset_mask_may_leak_into_a_closed_neighbour_whose_points_do_not_move(
         FlowDatasetConfig(p_mask_leak=1.5)
 
 
+def test_dataset_face_only_mask_leaves_the_panel_edges_to_the_context(renderer):
+    """An open door seen from the front: with ``p_mask_face_only`` = 1 no mask point lies behind the face
+    (depth without noise here), and the panel's edge, seen beside it, is in the context ring."""
+    from screwgraph.perception.flow_dataset import FACE_BEHIND_M
+
+    config = FlowDatasetConfig(p_mask_face_only=1.0, p_mask_leak=0.0, depth_noise_at_1m_m=(0.0, 0.0))
+    with FrontViewRenderer(renderer.cabinet, config) as face_only:
+        counts = []
+        for seed in range(6):
+            sample = face_only.sample(np.random.default_rng(seed), target="f_left", target_state=0.6)
+            if sample is None:
+                continue
+            point, normal = face_only.front_face_cam(face_only.cabinet.fronts[0], sample.T_world_cam)
+            if -point @ normal <= 0:
+                continue  # the camera sees the door's back: the filter is not applied
+            behind = (sample.points_cam.astype(float) - point) @ normal
+            assert np.all(behind[sample.is_part] >= -FACE_BEHIND_M - 1e-4)
+            counts.append(np.sum(~sample.is_part & (behind < -FACE_BEHIND_M) & (behind > -0.02)))
+    assert counts and max(counts) > 0, "some view shows the door's edge in the context"
+
+
 def test_dataset_context_points_surround_the_front_within_the_ring(renderer):
     from scipy.spatial import cKDTree
 

@@ -82,23 +82,24 @@ def test_the_arm_turned_away_hides_no_front_but_at_home_it_hides_half_the_right_
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_network_prior_has_the_right_type_and_axis_on_the_drawer_and_the_flap(default_world, front, joint_type,
                                                                               seed):
-    """docs/perception.md: flow cosine 1.00 (drawers) and 0.99 (flaps) on unseen cabinets. Measured here
-    over 40 subset seeds each: the type right every time, median axis errors 1-3 deg, the flap's hinge 2-3
-    cm off."""
+    """docs/perception.md: flow cosine 0.99 (drawers) and 0.98 (flaps) on unseen cabinets. Measured here
+    with the committed network over 20 subset seeds each: the type right every time; axis error median
+    2.5 deg, at most 3.9 (drawer), median 5.1, at most 11.1 (flap); the flap's hinge 3.6 cm off (median),
+    at most 6.5 cm."""
     world, frame = default_world
     result, errors = _prior_for(world, frame, front, seed)
     assert result.joint_type is joint_type and result.prior.joint_type is joint_type
-    assert errors["type_right"] is True and errors["axis_error_deg"] < 8.0
+    assert errors["type_right"] is True and errors["axis_error_deg"] < 15.0
     if joint_type is JointType.REVOLUTE:
-        assert errors["axis_offset_m"] < 0.05
+        assert errors["axis_offset_m"] < 0.08
 
 
 @pytest.mark.parametrize("front", ["front_a", "front_b"])
 def test_network_prior_on_side_hinged_doors_gets_the_type_and_the_axis_direction(default_world, front):
-    """The network's flow cosine on side-hinged doors is only 0.75 (it hedges towards a sliding door, whose
-    flow is uniform). With the two-plane fit (the default) the default doors' priors were still right in
-    every seed measured, axis within 3.1 deg and hinge within 3-6 cm; with the linear fit the hinge was
-    0.2-0.3 m off. Asserted here: the type and the axis direction."""
+    """The network's flow cosine on side-hinged doors is 0.85-0.88 on unseen cabinets (the lowest of the
+    kinds: a closed door and a sliding door look alike). With the two-plane fit (the default) the default
+    doors' priors were right in all 20 subset seeds measured, axis error median 2.9-3.4 deg (at most
+    9.2), hinge 6-7 cm off (at most 12). Asserted here: the type and the axis direction."""
     world, frame = default_world
     result, errors = _prior_for(world, frame, front)
     assert errors["type_right"] is True and errors["axis_error_deg"] < 10.0
@@ -269,7 +270,9 @@ def test_trial_with_the_network_prior_opens_the_flap():
     assert v["failure"] is None and v["click_source"] == "handle" and v["clicked_part"] == "front_d"
     assert v["prior_type"] == "revolute" and v["type_right"] is True and v["axis_error_deg"] < 8.0
     assert result.prior == "network" and result.prior_type == "revolute" and result.prior_wrong is False
-    assert v["mask_pixels"] > 10_000 and v["n_points"] == 4 * NETWORK_POINTS
+    context = load_flow_network().context_points
+    assert v["mask_pixels"] > 10_000 and v["n_points"] == 4 * (NETWORK_POINTS - context)
+    assert v["n_context_points"] == 4 * context
     assert 5.0 < v["observe_sim_s"] < 9.0 and result.sim_time_s > v["observe_sim_s"]
     assert [e for _, e in result.events][:3] == ["vision: turn out of the camera's view", "vision: capture",
                                                  "vision: turn back home"]

@@ -323,7 +323,8 @@ def summary_markdown(summary: dict, result) -> str:
         if v.get("axis_offset_m") is not None:
             truth += f", hinge {100 * v['axis_offset_m']:.1f} cm from the true one at the handle"
         lines.append(f"* vision prior: {v['prior_type']} (true {result.joint_type_true}){truth}; mask "
-                     f"{v['mask_pixels']} px, {v['n_points']} points to the network ({v['method']} fit)")
+                     f"{v['mask_pixels']} px, {v['n_points']} mask points and "
+                     f"{v['n_context_points']} context points to the network ({v['method']} fit)")
     t = v["timings_s"]
     lines.append("* vision timings: " + ", ".join(f"{k} {1000 * s:.0f} ms" for k, s in t.items()))
     lines += [f"* final estimate: {result.joint_type_est}, tangent similarity "

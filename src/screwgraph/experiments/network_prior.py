@@ -185,6 +185,7 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
         "method": None if vision.fit is None else vision.fit.method,
         "mask_pixels": int(vision.n_mask_pixels),
         "n_points": 0 if vision.points_cam is None else int(len(vision.points_cam)),
+        "n_context_points": 0 if vision.context_points_cam is None else int(len(vision.context_points_cam)),
         "prior_type": None if vision.joint_type is None else vision.joint_type.value,
         **scores,
         "timings_s": {k: float(v) for k, v in vision.timings_s.items()},

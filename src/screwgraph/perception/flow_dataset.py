@@ -53,6 +53,9 @@ from screwgraph.errors import InputError
 
 #: Front kinds in a fixed order; a sample's ``kind`` is an index into it (same as the world's FRONT_KINDS).
 KIND_NAMES = ("left", "right", "top", "bottom", "drawer", "slider")
+#: A mask that keeps only the front face (``p_mask_face_only``) drops the target's pixels farther than
+#: this behind the face: the panel's edges (18 mm deep) and a drawer's box, not the face itself.
+FACE_BEHIND_M = 0.006
 #: A point moves when its normalised ground-truth flow is at least this long; points on (or very near) a
 #: hinge line have no meaningful flow direction and are left out of the direction metrics.
 MOVING_FLOW_MIN = 0.1
@@ -96,6 +99,10 @@ class FlowDatasetConfig:
     p_mask_leak: float = 0.4
     """probability that the mask also covers a closed neighbouring front touching the target, when the
     target lies in the front plane too (closed, or a slider); those points do not move (flow 0)"""
+    p_mask_face_only: float = 0.8
+    """probability that the mask keeps only the target's pixels on or in front of its front face (the
+    panel's face and the handle), as a mask grown on the panel's plane does: the panel's edges and a
+    drawer's box are then left to the context ring"""
     samples_per_cabinet: int = 16
     """views rendered of each random cabinet before a new one is built"""
 
@@ -106,8 +113,9 @@ class FlowDatasetConfig:
             raise InputError(f"context_fraction must be in [0, 0.5), got {self.context_fraction}")
         if not self.context_ring_m > 0:
             raise InputError(f"context_ring_m must be positive, got {self.context_ring_m}")
-        if not 0.0 <= self.p_mask_leak <= 1.0:
-            raise InputError(f"p_mask_leak must be in [0, 1], got {self.p_mask_leak}")
+        for name in ("p_mask_leak", "p_mask_face_only"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.samples_per_cabinet < 1:
             raise InputError(f"samples_per_cabinet must be at least 1, got {self.samples_per_cabinet}")
 
@@ -263,6 +271,14 @@ class FrontViewRenderer:
         self.model.cam_quat[self._cam_id] = _look_at_quat_mujoco(position, look_at, roll)
         mujoco.mj_forward(self.model, self.data)
 
+    def front_face_cam(self, front, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A point and the outward unit normal of ``front``'s panel face (where the handle is), camera frame."""
+        geom = self.model.geom(f"{front.name}_panel").id
+        normal_world = self.data.geom_xmat[geom].reshape(3, 3)[:, 0]  # the box's thickness axis, outwards
+        point_world = self.data.geom_xpos[geom] + 0.5 * front.thickness_m * normal_world
+        T_cam_world = np.linalg.inv(T_world_cam)
+        return T_cam_world[:3, :3] @ point_world + T_cam_world[:3, 3], T_cam_world[:3, :3] @ normal_world
+
     def sample(self, rng: np.random.Generator, target: str | None = None,
                target_state: float | None = None) -> FlowSample | None:
         """Render one view of front ``target`` (default: a random front) at joint state ``target_state``
@@ -297,8 +313,9 @@ class FrontViewRenderer:
         closed_neighbours = [self.model.body(f.name).id for f in fronts if f is not target_front
                              and self.data.qpos[self.joint_qpos_adr(f.name)] == 0.0]
         leak = closed_neighbours if coplanar and rng.random() < cfg.p_mask_leak else []
+        face = self.front_face_cam(target_front, frame.T_world_cam) if rng.random() < cfg.p_mask_face_only else None
         points_cam, is_part, on_target = _masked_points(frame, self.model.body(target_front.name).id, rng, cfg,
-                                                        leak)
+                                                        leak, face)
         if points_cam is None:
             return None
         truth = front_joint_truth(self.model, self.data, target_front.name)
@@ -321,20 +338,29 @@ class FrontViewRenderer:
                           T_world_cam=frame.T_world_cam, is_part=is_part)
 
 
-def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatasetConfig, leak_candidates=()):
+def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatasetConfig, leak_candidates=(),
+                   face_cam=None):
     """``(points, is_part, on_target)``: back-projected, noisy, subsampled points of the mask and of a ring
-    of context pixels around it; whether each is in the mask; whether it is on the target front.
+    of context pixels around it; whether each is in the mask; whether it is in the mask and on the target
+    front (the points with flow).
 
-    The mask is the target's pixels, plus, when ``leak_candidates`` (body ids) is not empty, the pixels
-    of one of them, drawn at random among those whose pixels touch the target's: the way a mask grown
-    on a plane runs into a coplanar neighbour across a gap that neither depth nor colour shows.
+    The mask is the target's pixels (with ``face_cam = (point, normal)`` and the camera in front of that
+    face, only those at most :data:`FACE_BEHIND_M` behind it: the face and the handle), plus, when ``leak_candidates``
+    (body ids) is not empty, the pixels of one of them, drawn at random among those whose pixels touch
+    the target's: the way a mask grown on a plane runs into a coplanar neighbour across a gap that
+    neither depth nor colour shows.
     """
     from scipy import ndimage
 
     from screwgraph.perception.point_cloud import context_ring
 
+    from screwgraph.perception.point_cloud import organized_points_cam
+
     depth = frame.depth_m.astype(float)
     target = (frame.segmentation == body_id) & (depth > 0)
+    if face_cam is not None and -face_cam[0] @ face_cam[1] > 0:  # (a camera behind the face sees the back)
+        behind = (organized_points_cam(frame.depth_m, frame.K) - face_cam[0]) @ face_cam[1]
+        target &= ~(behind < -FACE_BEHIND_M)
     if target.sum() < cfg.min_mask_px:
         return None, None, None
     mask = target
