@@ -84,25 +84,26 @@ def test_network_prior_has_the_right_type_and_axis_on_the_drawer_and_the_flap(de
                                                                               seed):
     """docs/perception.md: flow cosine 0.99 (drawers) and 0.98 (flaps) on unseen cabinets. Measured here
     with the committed network over 20 subset seeds each: the type right every time; axis error median
-    2.5 deg, at most 3.9 (drawer), median 5.1, at most 11.1 (flap); the flap's hinge 3.6 cm off (median),
-    at most 6.5 cm."""
+    1.1 deg, at most 3.1 (drawer), median 0.8, at most 3.0 (flap); the flap's hinge 2.1 cm off (median),
+    at most 2.6 cm."""
     world, frame = default_world
     result, errors = _prior_for(world, frame, front, seed)
     assert result.joint_type is joint_type and result.prior.joint_type is joint_type
-    assert errors["type_right"] is True and errors["axis_error_deg"] < 15.0
+    assert errors["type_right"] is True and errors["axis_error_deg"] < 8.0
     if joint_type is JointType.REVOLUTE:
-        assert errors["axis_offset_m"] < 0.08
+        assert errors["axis_offset_m"] < 0.05
 
 
 @pytest.mark.parametrize("front", ["front_a", "front_b"])
 def test_network_prior_on_side_hinged_doors_gets_the_type_and_the_axis_direction(default_world, front):
-    """The network's flow cosine on side-hinged doors is 0.85-0.88 on unseen cabinets (the lowest of the
+    """The network's flow cosine on side-hinged doors is 0.87-0.89 on unseen cabinets (the lowest of the
     kinds: a closed door and a sliding door look alike). With the two-plane fit (the default) the default
-    doors' priors were right in all 20 subset seeds measured, axis error median 2.9-3.4 deg (at most
-    9.2), hinge 6-7 cm off (at most 12). Asserted here: the type and the axis direction."""
+    doors' priors were right in all 20 subset seeds measured, axis error median 4.1 (left) and 0.7 deg
+    (right), at most 10.5 and 3.8; hinge 2-4 cm off (at most 7). Asserted here (seed 0): the type and the
+    axis direction."""
     world, frame = default_world
     result, errors = _prior_for(world, frame, front)
-    assert errors["type_right"] is True and errors["axis_error_deg"] < 10.0
+    assert errors["type_right"] is True and errors["axis_error_deg"] < 12.0
 
 
 def test_vision_prior_feeds_the_network_disjoint_training_sized_subsets_and_times_every_stage(default_world):
