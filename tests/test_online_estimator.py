@@ -299,14 +299,27 @@ def test_slip_does_not_flip_converged_type(seed, max_resolve):
     assert _similarity(final.twist_world, truth) > 0.99
 
 
+class _DoorFeed:
+    """A noisy door opened to ``max_deg`` in ``n_poses`` steps, fed to an estimator that stops batch
+    re-solves after 10 measurements (so that iSAM2 does the work)."""
+
+    def __init__(self, seed: int, max_deg: float, n_poses: int):
+        self.rng = np.random.default_rng(seed)
+        self.truth = sample_door(self.rng)
+        self.est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY),
+                                                            max_resolve_measurements=10))
+        self._thetas = iter(np.linspace(0.0, np.deg2rad(max_deg), n_poses))
+
+    def until(self, n_measurements: int) -> OnlineArticulationEstimator:
+        while self.est.n_measurements < n_measurements:
+            self.est.add_pose(noisy_pose(self.truth.grasp_pose(next(self._thetas)), NOISY, self.rng))
+        return self.est
+
+
 def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
     """iSAM2 raises on an indeterminate linear system; the estimator re-solves instead of crashing."""
-    rng = np.random.default_rng(4)
-    truth = sample_door(rng)
-    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=10))
-    thetas = iter(np.linspace(0.0, np.deg2rad(30.0), 400))
-    while est.n_measurements < 20:
-        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+    feed = _DoorFeed(4, 30.0, 400)
+    est = feed.until(20)
 
     class Indeterminate:
         def update(self, *args):
@@ -315,20 +328,15 @@ def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
     for state in est._states.values():
         state.isam = Indeterminate()
     resolves = est.batch_resolves
-    while est.n_measurements < 21:
-        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+    feed.until(21)
     assert est.batch_resolves == resolves + 1
     assert all(not isinstance(s.isam, Indeterminate) for s in est._states.values())
     assert np.all(np.isfinite(est.twist_world()))
 
 
 def test_the_lagging_model_catches_up_in_steps_of_n_over_100_with_extra_iterations_only_at_the_end():
-    rng = np.random.default_rng(5)
-    truth = sample_door(rng)
-    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY), max_resolve_measurements=10))
-    thetas = iter(np.linspace(0.0, np.deg2rad(80.0), 2000))
-    while est.n_measurements < 250:
-        est.add_pose(noisy_pose(truth.grasp_pose(next(thetas)), NOISY, rng))
+    feed = _DoorFeed(5, 80.0, 2000)
+    est = feed.until(250)
     lagging = [s for m, s in est._states.items() if m != est._chosen]
     assert len(lagging) == 1 and lagging[0].n < est.n_measurements - 1  # the premise: it lags
     state, calls = lagging[0], []

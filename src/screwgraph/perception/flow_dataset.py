@@ -352,9 +352,7 @@ def _masked_points(frame, body_id: int, rng: np.random.Generator, cfg: FlowDatas
     """
     from scipy import ndimage
 
-    from screwgraph.perception.point_cloud import context_ring
-
-    from screwgraph.perception.point_cloud import organized_points_cam
+    from screwgraph.perception.point_cloud import context_ring, organized_points_cam
 
     depth = frame.depth_m.astype(float)
     target = (frame.segmentation == body_id) & (depth > 0)

@@ -184,47 +184,39 @@ def vision_prior(frame: RGBDFrame, click_uv, T_world_cam: np.ndarray | None = No
 
     try:
         with limited_blas_threads(BLAS_THREADS):
-            fit = _run_stages(frame, click, backend, method, n_subsets, subset_points, seed, network,
-                              segmentation_config, fit_config, sam_checkpoint, T, timings, partial)
+            t = time.perf_counter()
+            part = segment_click(frame, click[0], click[1], backend=backend, config=segmentation_config,
+                                 sam_checkpoint=sam_checkpoint)
+            timings["segment"] = time.perf_counter() - t
+            t = time.perf_counter()
+            net = _committed_network() if network is None else network
+            timings["network_load"] = time.perf_counter() - t
+            t = time.perf_counter()
+            rng = np.random.default_rng(seed)
+            cloud = masked_cloud(frame, part.mask)
+            context = _context_cloud(frame, part.mask, net)
+            n_context = min(int(getattr(net, "context_points", 0)), subset_points - 16) if len(context) else 0
+            subsets = _subsets(len(cloud), n_subsets, subset_points - n_context, rng)
+            clouds = [cloud.points_cam[s] for s in subsets]
+            contexts = [context[rng.choice(len(context), n_context, replace=len(context) < n_context)]
+                        for _ in subsets] if n_context else None
+            points = np.concatenate(clouds)
+            timings["cloud"] = time.perf_counter() - t
+            partial.update(mask=part.mask, n_mask_pixels=len(cloud), grasp_point_cam=part.grasp_point_cam,
+                           points_cam=points,
+                           context_points_cam=np.zeros((0, 3)) if contexts is None else np.concatenate(contexts))
+            t = time.perf_counter()
+            flow = _predict_flow(net, clouds, contexts)
+            timings["network"] = time.perf_counter() - t
+            partial["flow_cam"] = flow
+            t = time.perf_counter()
+            kwargs = {} if method is None else {"method": method}
+            fit = prior_from_flow(points, flow, T, part.grasp_point_cam, config=fit_config, **kwargs)
+            timings["fit"] = time.perf_counter() - t
     except PerceptionError as error:
         return finish(str(error))
     partial.update(fit=fit, prior=fit.to_twist_prior("network"))
     return finish()
-
-
-def _run_stages(frame, click, backend, method, n_subsets, subset_points, seed, network, segmentation_config,
-                fit_config, sam_checkpoint, T, timings: dict, partial: dict) -> AffordanceFit:
-    """The stages of :func:`vision_prior`, filling ``timings`` and ``partial`` as they go."""
-    t = time.perf_counter()
-    part = segment_click(frame, click[0], click[1], backend=backend, config=segmentation_config,
-                         sam_checkpoint=sam_checkpoint)
-    timings["segment"] = time.perf_counter() - t
-    t = time.perf_counter()
-    net = _committed_network() if network is None else network
-    timings["network_load"] = time.perf_counter() - t
-    t = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    cloud = masked_cloud(frame, part.mask)
-    context = _context_cloud(frame, part.mask, net)
-    n_context = min(int(getattr(net, "context_points", 0)), subset_points - 16) if len(context) else 0
-    subsets = _subsets(len(cloud), n_subsets, subset_points - n_context, rng)
-    clouds = [cloud.points_cam[s] for s in subsets]
-    contexts = [context[rng.choice(len(context), n_context, replace=len(context) < n_context)]
-                for _ in subsets] if n_context else None
-    points = np.concatenate(clouds)
-    timings["cloud"] = time.perf_counter() - t
-    partial.update(mask=part.mask, n_mask_pixels=len(cloud), grasp_point_cam=part.grasp_point_cam,
-                   points_cam=points,
-                   context_points_cam=np.zeros((0, 3)) if contexts is None else np.concatenate(contexts))
-    t = time.perf_counter()
-    flow = _predict_flow(net, clouds, contexts)
-    timings["network"] = time.perf_counter() - t
-    partial["flow_cam"] = flow
-    t = time.perf_counter()
-    kwargs = {} if method is None else {"method": method}
-    fit = prior_from_flow(points, flow, T, part.grasp_point_cam, config=fit_config, **kwargs)
-    timings["fit"] = time.perf_counter() - t
-    return fit
 
 
 def _subsets(n_points: int, n_subsets: int, subset_points: int, rng: np.random.Generator) -> list[np.ndarray]:
