@@ -1,4 +1,4 @@
-"""Tests of the baseline estimators (two-pose shortcut, Sturm-style line/circle + BIC)."""
+"""Tests of the closed-form fits (line, circle, two-pose shortcut) and the Sturm-style BIC baseline."""
 
 from __future__ import annotations
 
@@ -10,18 +10,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from screwgraph.baselines import (
+from screwgraph.estimation.geometric_fits import fit_circle, fit_line
+from screwgraph.estimation.two_pose_shortcut import ClosedFormEstimate, two_pose_estimate
+from screwgraph.experiments.baselines import (
     CIRCLE_PARAMETERS,
     LINE_PARAMETERS,
-    BaselineEstimate,
     bic_probabilities,
     bic_scores,
-    fit_circle,
-    fit_line,
     gaussian_log_likelihood,
     sturm_estimate,
-    two_pose_estimate,
 )
+from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
 
 SEEDS = range(8)
@@ -94,7 +93,7 @@ def _angle_deg(a, b) -> float:
     return float(np.degrees(np.arccos(np.clip(_unit(a) @ _unit(b), -1.0, 1.0))))
 
 
-def _assert_normalised(est: BaselineEstimate):
+def _assert_normalised(est: ClosedFormEstimate):
     omega, v = est.twist_world[:3], est.twist_world[3:]
     assert est.twist_world.shape == (6,) and np.all(np.isfinite(est.twist_world))
     assert np.linalg.norm(est.axis_direction) == pytest.approx(1.0, abs=1e-12)
@@ -212,14 +211,14 @@ def test_log_likelihood_and_bic_formulas():
     line, circle = fit_line(pts), fit_circle(pts)
     bic = bic_scores(line, circle, sigma)
     n = 3 * 30
-    assert bic["prismatic"] == pytest.approx(
+    assert bic[JointType.PRISMATIC] == pytest.approx(
         -2 * gaussian_log_likelihood(line.residuals, sigma) + LINE_PARAMETERS * np.log(n))
-    assert bic["revolute"] == pytest.approx(
+    assert bic[JointType.REVOLUTE] == pytest.approx(
         -2 * gaussian_log_likelihood(circle.residuals, sigma) + CIRCLE_PARAMETERS * np.log(n))
-    probs = bic_probabilities({"revolute": 10.0, "prismatic": 12.0})
-    assert probs["revolute"] == pytest.approx(1.0 / (1.0 + np.exp(-1.0)))
+    probs = bic_probabilities({JointType.REVOLUTE: 10.0, JointType.PRISMATIC: 12.0})
+    assert probs[JointType.REVOLUTE] == pytest.approx(1.0 / (1.0 + np.exp(-1.0)))
     assert sum(probs.values()) == pytest.approx(1.0)
-    assert bic_probabilities({"revolute": 0.0, "prismatic": 1e6})["revolute"] == 1.0
+    assert bic_probabilities({JointType.REVOLUTE: 0.0, JointType.PRISMATIC: 1e6})[JointType.REVOLUTE] == 1.0
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -228,9 +227,9 @@ def test_bic_picks_revolute_for_door_arc(seed):
     pts, centre, axis, _, _ = _circle_points(rng, n=100, arc_deg=60.0, noise=1e-3)
     est = sturm_estimate(Trajectory(pts), sigma_position_m=1e-3)
     assert est.joint_type == "revolute"
-    assert est.type_probabilities["revolute"] > 0.99
+    assert est.type_probabilities[JointType.REVOLUTE] > 0.99
     assert sum(est.type_probabilities.values()) == pytest.approx(1.0)
-    assert est.bic["revolute"] < est.bic["prismatic"]
+    assert est.bic[JointType.REVOLUTE] < est.bic[JointType.PRISMATIC]
     assert _angle_deg(est.axis_direction, axis) < 3.0
     assert np.linalg.norm(est.axis_point - centre) < 0.02
     _assert_normalised(est)
@@ -242,8 +241,8 @@ def test_bic_picks_prismatic_for_drawer_line(seed):
     pts, d = _line_points(rng, length=0.2, n=100, noise=1e-3)
     est = sturm_estimate(Trajectory(pts), sigma_position_m=1e-3)
     assert est.joint_type == "prismatic"
-    assert est.type_probabilities["prismatic"] > 0.9
-    assert est.bic["prismatic"] < est.bic["revolute"]
+    assert est.type_probabilities[JointType.PRISMATIC] > 0.9
+    assert est.bic[JointType.PRISMATIC] < est.bic[JointType.REVOLUTE]
     assert _angle_deg(est.axis_direction, d) < 1.0
     _assert_normalised(est)
 

@@ -30,7 +30,7 @@ from screwgraph.control.opening_schedule import (
 from screwgraph.control.prior_source import PRIOR_KINDS, make_prior, pull_back_twist_world
 from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
 from screwgraph.errors import InputError
-from screwgraph.iiwa_model import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
 from screwgraph.metrics import axis_angle_error
 from screwgraph.screw import JointType, point_velocity, screw_parameters_from_twist, twist_from_joint
 from screwgraph.synthetic import JointTruth

@@ -1,4 +1,4 @@
-"""End-to-end tests of the batch estimator (``screwgraph.estimator.estimate_articulation``).
+"""End-to-end tests of the batch estimator (``screwgraph.estimation.batch_estimator.estimate_articulation``).
 
 Every test draws its object and noise from its own seeded ``numpy.random.Generator``; nothing uses
 a global seed. Accuracy is scored with the paper's tangent similarity over a 90-degree door swing
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from screwgraph.affordance_factor import TwistPrior
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
-from screwgraph.estimator import EstimatorConfig, estimate_articulation, fit_joint_model, fit_rigid
+from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation, fit_joint_model, fit_rigid
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import MeasurementNoise, noise_profile
 from screwgraph.screw import JointType, closest_point_on_axis, screw_parameters_from_twist

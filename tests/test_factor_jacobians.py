@@ -26,16 +26,16 @@ import gtsam
 import numpy as np
 import pytest
 
-from screwgraph.articulation_factor import articulation_factor
-from screwgraph.gauge_factor import SCREW_GAUGE_SIGMA, screw_gauge_factor, screw_gauge_residual
-from screwgraph.joint_parameters import (
+from screwgraph.estimation.factors.articulation_factor import articulation_factor
+from screwgraph.estimation.factors.gauge_factor import SCREW_GAUGE_SIGMA, screw_gauge_factor, screw_gauge_residual
+from screwgraph.estimation.joint_parameters import (
     JOINT_FRAME_GAUGE_SIGMA,
     insert_joint_parameter,
     joint_frame_gauge_factor,
     read_twist,
     twist_prior_factor,
 )
-from screwgraph.kinematic_factor import kinematic_noise, position_measurement_factor
+from screwgraph.estimation.factors.kinematic_factor import kinematic_noise, position_measurement_factor
 
 STEP = 1e-6
 #: Absolute tolerance on Jacobian entries (see the module docstring).
@@ -454,7 +454,7 @@ def test_screw_gauge_residual_at_zero_is_finite() -> None:
 
 def test_checker_detects_a_wrong_jacobian() -> None:
     """The comparison is not vacuous: a left-instead-of-right perturbation Jacobian on T_B fails it."""
-    from screwgraph.articulation_factor import articulation_error
+    from screwgraph.estimation.factors.articulation_factor import articulation_error
 
     def wrong(this, values, jacobians):
         e = articulation_error("screw", this, values, jacobians)

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from screwgraph.errors import InputError  # noqa: E402
-from screwgraph.perception.flow_dataset import (KIND_NAMES, FlowDatasetConfig, FrontViewRenderer,  # noqa: E402
+from screwgraph.flow_training.flow_dataset import (KIND_NAMES, FlowDatasetConfig, FrontViewRenderer,  # noqa: E402
                                                 generate_samples, load_dataset, normalise_points, save_dataset,
                                                 stack_samples)
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec  # noqa: E402
@@ -101,7 +101,7 @@ def test_dataset_mask_may_leak_into_a_closed_neighbour_whose_points_do_not_move(
 def test_dataset_face_only_mask_leaves_the_panel_edges_to_the_context(renderer):
     """An open door seen from the front: with ``p_mask_face_only`` = 1 no mask point lies behind the face
     (depth without noise here), and the panel's edge, seen beside it, is in the context ring."""
-    from screwgraph.perception.flow_dataset import FACE_BEHIND_M
+    from screwgraph.flow_training.flow_dataset import FACE_BEHIND_M
 
     config = FlowDatasetConfig(p_mask_face_only=1.0, p_mask_leak=0.0, depth_noise_at_1m_m=(0.0, 0.0))
     with FrontViewRenderer(renderer.cabinet, config) as face_only:
@@ -198,7 +198,7 @@ def test_tiny_training_run_decreases_the_loss():
     import torch
 
     from screwgraph.perception.flow_network import flow_loss
-    from screwgraph.perception.train_flow import PreparedData, TrainConfig, train_flow_network
+    from screwgraph.flow_training.train_flow import PreparedData, TrainConfig, train_flow_network
 
     from screwgraph.perception.flow_network import FlowNetwork
 
@@ -242,11 +242,11 @@ def test_saved_weights_load_back_with_the_same_predictions(tmp_path):
 @needs_torch
 def test_committed_weights_predict_the_flow_of_unseen_cabinets():
     from screwgraph.perception.flow_network import DEFAULT_WEIGHTS_PATH, load_flow_network, predict_flow
-    from screwgraph.perception.train_flow import evaluate_on_unseen_cabinets
+    from screwgraph.flow_training.train_flow import evaluate_on_unseen_cabinets
 
     if not DEFAULT_WEIGHTS_PATH.is_file():
         pytest.skip(f"no committed weights at {DEFAULT_WEIGHTS_PATH}; "
-                    "train them with python -m screwgraph.perception.train_flow --out <that path>")
+                    "train them with python -m screwgraph.flow_training.train_flow --out <that path>")
     evaluation = evaluate_on_unseen_cabinets(load_flow_network(), FRESH_SEED, 24)
     assert evaluation.cosine_mean > COMMITTED_MIN_COSINE, evaluation.line()
     points_cam = np.random.default_rng(0).uniform([-0.2, -0.2, 1.0], [0.2, 0.2, 1.02], (700, 3))
@@ -274,7 +274,7 @@ def test_predict_flow_batch_equals_one_cloud_at_a_time():
 def test_predict_flow_batch_with_context_marks_it_and_returns_the_part_flow_only():
     import torch
 
-    from screwgraph.perception.flow_dataset import normalise_points
+    from screwgraph.flow_training.flow_dataset import normalise_points
     from screwgraph.perception.flow_network import FlowNetwork
 
     torch.manual_seed(0)

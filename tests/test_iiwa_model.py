@@ -1,4 +1,4 @@
-"""Tests of the generated iiwa 14 MJCF (screwgraph.iiwa_model) and its impedance controller
+"""Tests of the generated iiwa 14 MJCF (screwgraph.robots.iiwa14) and its impedance controller
 (screwgraph.world.sim_robot.SimRobot).
 
 Every simulation runs at the model's 2 ms step. Tolerances are stated where they are used; the
@@ -17,7 +17,7 @@ import pytest
 
 from screwgraph.errors import InputError
 from screwgraph.robot_interface import RobotInterface
-from screwgraph.iiwa_model import (
+from screwgraph.robots.iiwa14 import (
     ARM_JOINT_NAMES,
     BASE_BODY,
     FLANGE_SITE,

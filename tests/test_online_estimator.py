@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from screwgraph.errors import InputError
-from screwgraph.estimator import EstimatorConfig
-from screwgraph.measurement_selection import MeasurementSelector
+from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.measurement_selection import MeasurementSelector
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import noise_profile
-from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
+from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.screw import JointType, point_velocity
 from screwgraph.synthetic import noisy_pose, sample_door, sample_drawer
 

@@ -11,12 +11,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from screwgraph.affordance_factor import TwistPrior  # noqa: E402
+from screwgraph.estimation.factors.affordance_factor import TwistPrior  # noqa: E402
 from screwgraph.errors import InputError  # noqa: E402
 from screwgraph.perception import PerceptionError  # noqa: E402
 from screwgraph.perception.affordance_prior import METHODS, AffordanceFitConfig, prior_from_flow  # noqa: E402
 from screwgraph.perception.click_segmentation import GeometricSegmentationConfig, segment_click  # noqa: E402
-from screwgraph.perception.ground_truth_flow import (flow_by_moving_the_joint, front_flow_in_frame,  # noqa: E402
+from screwgraph.flow_training.ground_truth_flow import (flow_by_moving_the_joint, front_flow_in_frame,  # noqa: E402
                                                      front_mask)
 from screwgraph.perception.point_cloud import (context_ring, depth_noise_m, fit_plane, masked_cloud, normals_cam,  # noqa: E402
                                                organized_points_cam, pixels_from_points_cam,

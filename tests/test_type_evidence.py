@@ -1,4 +1,4 @@
-"""Tests of the revolute/prismatic evidence (``screwgraph.type_evidence``) and of its use by the estimator."""
+"""Tests of the revolute/prismatic evidence (``screwgraph.estimation.type_evidence``) and of its use by the estimator."""
 
 from __future__ import annotations
 
@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.special import i0
 
-from screwgraph.affordance_factor import TwistPrior
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
-from screwgraph.estimator import estimate_articulation, fit_joint_model
+from screwgraph.estimation.batch_estimator import estimate_articulation, fit_joint_model
 from screwgraph.noise_profile import MeasurementNoise, noise_profile
 from screwgraph.screw import JointType
 from screwgraph.synthetic import measure, sample_door, sample_drawer
-from screwgraph.type_evidence import (
+from screwgraph.estimation.type_evidence import (
     TypeEvidenceConfig,
     curvature_sigma,
     curvature_vector,

@@ -11,7 +11,7 @@ import pytest
 
 from screwgraph.cli import main
 from screwgraph.errors import InputError
-from screwgraph.perception.flow_dataset import KIND_NAMES
+from screwgraph.flow_training.flow_dataset import KIND_NAMES
 from screwgraph.experiments.vision_metrics import (balanced_accuracy, flow_score, pooled_rmse, score_prior,
                                                    true_twist, wilson_interval)
 
@@ -87,7 +87,7 @@ def test_flow_score_on_the_moving_points_only():
 
 
 def test_flow_score_agrees_with_the_training_metrics():
-    from screwgraph.perception.train_flow import flow_metrics
+    from screwgraph.flow_training.train_flow import flow_metrics
 
     rng = np.random.default_rng(0)
     target = rng.normal(size=(3, 50, 3))
@@ -154,9 +154,9 @@ def test_the_experiment_refuses_the_training_streams():
 
 
 def test_bench_vision_times_every_front_of_the_default_scene(tmp_path, monkeypatch, capsys):
-    import screwgraph.bench_sim
+    import screwgraph.benchmarks.bench_sim
 
-    monkeypatch.setattr(screwgraph.bench_sim, "pin_to_one_core", lambda: None)  # keep the test process free
+    monkeypatch.setattr(screwgraph.benchmarks.bench_sim, "pin_to_one_core", lambda: None)  # keep the test process free
     out = tmp_path / "bench.json"
     assert main(["bench", "vision", "--repeats", "1", "--out", str(out)]) == 0
     result = json.loads(out.read_text())

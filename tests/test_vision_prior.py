@@ -16,9 +16,9 @@ import pytest  # noqa: E402
 from screwgraph.cli import main  # noqa: E402
 from screwgraph.control.prior_source import PRIOR_KINDS, PRIOR_SOURCES, make_prior  # noqa: E402
 from screwgraph.errors import InputError  # noqa: E402
-from screwgraph.experiments.network_prior import LOOK_AWAY_Q_RAD, compare_with_truth, handle_click  # noqa: E402
-from screwgraph.experiments.open_trial import TrialConfig, run_trial  # noqa: E402
-from screwgraph.iiwa_model import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
+from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD, compare_with_truth, handle_click  # noqa: E402
+from screwgraph.trials.open_trial import TrialConfig, run_trial  # noqa: E402
+from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
 from screwgraph.perception.flow_network import NETWORK_POINTS, load_flow_network  # noqa: E402
 from screwgraph.perception.vision_prior import STAGES, vision_prior  # noqa: E402
 from screwgraph.robot_interface import RGBDFrame  # noqa: E402
@@ -357,7 +357,7 @@ def test_demo_with_a_click_on_nothing_goes_on_without_a_prior(tmp_path, capsys):
 
 
 def test_demo_click_picks_the_front_under_it():
-    from screwgraph.experiments.demo import front_under_click
+    from screwgraph.demo import front_under_click
 
     assert front_under_click(DEFAULT_SCENE, (240, 300)) == "front_a"
     assert front_under_click(DEFAULT_SCENE, (413, 150)) == "front_d"

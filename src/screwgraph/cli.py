@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="screwgraph", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _estimate_parser(sub)
-    from screwgraph.experiments import demo, open_command
+    from screwgraph import demo
+    from screwgraph.trials import open_command
 
     demo.add_parser(sub)
     open_command.add_parser(sub)
@@ -116,10 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_estimate(args) -> int:
-    from screwgraph.estimator import EstimatorConfig, estimate_articulation
+    from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation
     from screwgraph.example_data import example_path
-    from screwgraph.initial_guess import project_thetas
-    from screwgraph.measurement_selection import MeasurementSelector
+    from screwgraph.estimation.initial_guess import project_thetas
+    from screwgraph.estimation.measurement_selection import MeasurementSelector
     from screwgraph.noise_profile import MeasurementNoise
     from screwgraph.screw import transform_twist
     from screwgraph.trajectory_io import read_trajectory
@@ -183,10 +184,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "estimate":
             return run_estimate(args)
         if args.command == "demo":
-            from screwgraph.experiments.demo import run_from_args
+            from screwgraph.demo import run_from_args
             return run_from_args(args)
         if args.command == "open":
-            from screwgraph.experiments.open_command import run_from_args
+            from screwgraph.trials.open_command import run_from_args
             return run_from_args(args)
         if args.command == "experiment":
             if args.experiment == "full-system":
@@ -198,11 +199,11 @@ def main(argv: list[str] | None = None) -> int:
             return run_from_args(args)
         if args.command == "bench":
             if args.bench == "sim":
-                from screwgraph.bench_sim import run_from_args as bench
+                from screwgraph.benchmarks.bench_sim import run_from_args as bench
             elif args.bench == "vision":
-                from screwgraph.bench_vision import run_from_args as bench
+                from screwgraph.benchmarks.bench_vision import run_from_args as bench
             else:
-                from screwgraph.bench_estimator import run_from_args as bench
+                from screwgraph.benchmarks.bench_estimator import run_from_args as bench
             return bench(args)
     except ScrewgraphError as err:
         print(f"screwgraph: error: {err}", file=sys.stderr)

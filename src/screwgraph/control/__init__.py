@@ -1,7 +1,7 @@
 """The control layer: kinematics, differential IK, the opening schedule, priors and the opening controller.
 
 The controller sees the robot only through :class:`screwgraph.robot_interface.RobotInterface` (encoders in,
-impedance set points out) and the robot's *description* (:mod:`screwgraph.iiwa_model`), which it compiles
+impedance set points out) and the robot's *description* (:mod:`screwgraph.robots.iiwa14`), which it compiles
 into a robot-only MuJoCo model used purely as a kinematics library. Nothing here imports the simulator
 (:mod:`screwgraph.world`), so the same code could drive a real iiwa.
 

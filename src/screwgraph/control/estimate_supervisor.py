@@ -14,7 +14,7 @@ import numpy as np
 
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import path_residuals_m
-from screwgraph.online_estimator import OnlineArticulationEstimator
+from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
 from screwgraph.screw import JointType
 
 

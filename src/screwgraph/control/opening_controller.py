@@ -66,7 +66,7 @@ from screwgraph.control.opening_schedule import (
 from screwgraph.control.prior_source import PriorGuess, pull_back_twist_world
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
-from screwgraph.online_estimator import OnlineArticulationEstimator
+from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
 from screwgraph.robot_interface import RobotInterface
 from screwgraph.screw import JointType, point_velocity
 

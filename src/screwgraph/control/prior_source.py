@@ -14,7 +14,7 @@ Four sources drawn here from the truth, chosen by name (:data:`PRIOR_KINDS`), an
   perpendicular to it (drawn with ``rng``); a hinge keeps its point closest to the handle.
 * ``network`` (:data:`CAMERA_PRIOR_KINDS`): the vision prior, from a camera frame, a click and the flow
   network (:mod:`screwgraph.perception.vision_prior`); a trial makes it
-  (:mod:`screwgraph.experiments.network_prior`), not :func:`make_prior`, which has no camera.
+  (:mod:`screwgraph.trials.network_prior`), not :func:`make_prior`, which has no camera.
   :data:`PRIOR_SOURCES` is every source a trial (and the command line) accepts.
 
 Every guess is oriented so that ``+theta`` moves the handle away from the panel or, for a sliding
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from screwgraph.affordance_factor import TwistPrior
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.screw import JointType, closest_point_on_axis, point_velocity, screw_parameters_from_twist, twist_from_joint
 

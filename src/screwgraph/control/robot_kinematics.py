@@ -2,7 +2,7 @@
 
 Every measurement the estimator receives comes from here, encoders through forward kinematics, never from
 a simulator's object state (the paper's "kinematic sensing"). The kinematics model is compiled from the
-robot's description (:func:`screwgraph.iiwa_model.iiwa_spec`) with the finger joints, the finger tendon,
+robot's description (:func:`screwgraph.robots.iiwa14.iiwa_spec`) with the finger joints, the finger tendon,
 their equality and all actuators removed: what is left is the 7-dof arm with the gripper welded to the
 flange, and the TCP site ``grasp`` on the gripper body, which the fingers do not move. ``mj_kinematics``
 on a private ``MjData`` evaluates it (a few microseconds).
@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.iiwa_model import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRASP_SITE, iiwa_spec
+from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRASP_SITE, iiwa_spec
 
 
 def arm_kinematics_model() -> mujoco.MjModel:

@@ -23,9 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from screwgraph import baselines, metrics
+from screwgraph import metrics
+from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
+from screwgraph.experiments.baselines import sturm_estimate
 from screwgraph.errors import ScrewgraphError
-from screwgraph.estimator import EstimatorConfig, estimate_articulation
+from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation
 from screwgraph.noise_profile import NOISE_PROFILES, MeasurementNoise
 from screwgraph.synthetic import JointTruth, measure, sample_door, sample_drawer
 from screwgraph.trajectory import Trajectory
@@ -64,9 +66,9 @@ def _run_method(method: str, trajectory: Trajectory, noise: MeasurementNoise) ->
         est = estimate_articulation(trajectory, EstimatorConfig(noise=noise, type_rule=rule))
         return est.twist_world, est.joint_type.value
     if method == "two-pose":
-        b = baselines.two_pose_estimate(trajectory)
+        b = two_pose_estimate(trajectory)
     else:
-        b = baselines.sturm_estimate(trajectory, noise.sigma_position_m)
+        b = sturm_estimate(trajectory, noise.sigma_position_m)
     return np.asarray(b.twist_world), b.joint_type
 
 

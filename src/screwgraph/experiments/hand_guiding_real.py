@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from screwgraph import baselines
+from screwgraph.estimation.geometric_fits import fit_circle, fit_line
 from screwgraph.errors import InputError
 from screwgraph.experiments.hand_guiding import (
     N_STUDY,
@@ -53,13 +53,13 @@ def pseudo_truth(trajectory, kind: str):
     far = int(np.argmax(np.linalg.norm(pts - pts[0], axis=1)))
     segment = trajectory.subset(np.arange(far + 1))
     if kind == "revolute":
-        fit = baselines.fit_circle(segment.positions_world)
+        fit = fit_circle(segment.positions_world)
         xi = np.r_[fit.normal, -np.cross(fit.normal, fit.centre)]
         configs, residuals = np.asarray(fit.angles), fit.residuals
         if configs[-1] < 0:
             xi, configs = -xi, -configs
     else:
-        fit = baselines.fit_line(segment.positions_world)
+        fit = fit_line(segment.positions_world)
         xi = np.r_[np.zeros(3), fit.direction]
         configs, residuals = (segment.positions_world - segment.positions_world[0]) @ fit.direction, fit.residuals
     import gtsam

@@ -51,7 +51,7 @@ from screwgraph.experiments.vision_report import (TARGET_MEDIAN_AXIS_DEG, TARGET
 from screwgraph.experiments.vision_tables import (GROUPS, LOOK_ALIKES, better_method, look_alike_table, summarise,
                                                   summary_tables)
 from screwgraph.experiments.vision_views import ViewConfig, VisionView, generate_views, joint_visible
-from screwgraph.perception.flow_dataset import KIND_NAMES
+from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
 __all__ = ["GROUPS", "LOOK_ALIKES", "MASKS", "TARGET_MEDIAN_AXIS_DEG", "TARGET_TYPE_ACCURACY",
            "VisionExperimentConfig", "better_method", "check_unseen_seed", "evaluate_view", "look_alike_table",
@@ -81,11 +81,11 @@ class VisionExperimentConfig:
 def check_unseen_seed(seed: int, network_metadata: dict) -> None:
     """InputError if cabinet stream ``seed`` is one the network was trained or validated on.
 
-    :mod:`~screwgraph.perception.train_flow` trains on stream ``s`` and validates on ``s + 10000``
+    :mod:`~screwgraph.flow_training.train_flow` trains on stream ``s`` and validates on ``s + 10000``
     (``s`` is the weights' ``metadata["seed"]``, 0 for the committed ones); ``s + 20000`` is its test
     stream of unseen cabinets, the default here.
     """
-    from screwgraph.perception.train_flow import VAL_SEED_OFFSET
+    from screwgraph.flow_training.train_flow import VAL_SEED_OFFSET
 
     train_seed = int(network_metadata.get("seed", 0))
     if seed in (train_seed, train_seed + VAL_SEED_OFFSET):
@@ -103,7 +103,7 @@ def view_group(view: VisionView, config: VisionExperimentConfig) -> str:
 def true_flow_of_points(view: VisionView, points_cam: np.ndarray) -> np.ndarray:
     """Normalised true flow (camera frame) of network points: the front's articulation flow on the
     points whose pixel shows the front (normalised over those), 0 on the others (what a leaky mask adds)."""
-    from screwgraph.perception.flow_dataset import articulation_flow, normalise_flow
+    from screwgraph.flow_training.flow_dataset import articulation_flow, normalise_flow
     from screwgraph.perception.point_cloud import pixels_from_points_cam
 
     frame = view.frame
@@ -167,7 +167,7 @@ def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> 
 def run_vision_experiment(config: VisionExperimentConfig, progress=None, network=None) -> dict:
     """Render the views, run the pipeline on each and summarise (see the module docstring)."""
     from screwgraph.perception.affordance_prior import METHODS
-    from screwgraph.perception.flow_dataset import prefer_single_thread_rendering
+    from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
     from screwgraph.perception.flow_network import load_flow_network
 
     prefer_single_thread_rendering()

@@ -13,7 +13,7 @@ import numpy as np
 
 from screwgraph.experiments.vision_metrics import MAX_AXIS_ERROR_DEG
 from screwgraph.experiments.vision_tables import GROUPS, _finite
-from screwgraph.perception.flow_dataset import KIND_NAMES
+from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
 #: The issue's targets on views whose joint is visible: type accuracy and median axis error.
 TARGET_TYPE_ACCURACY = 0.9

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from screwgraph.experiments.vision_metrics import balanced_accuracy, pooled_rmse, wilson_interval
-from screwgraph.perception.flow_dataset import KIND_NAMES
+from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
 GROUPS = ("visible", "ajar", "closed")
 #: Look-alike pairs: a door hinged on one side and a sliding door that slides to that side.

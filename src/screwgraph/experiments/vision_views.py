@@ -5,11 +5,11 @@ a full RGB-D frame (colour, depth with noise, the simulator's segmentation for t
 ground truth), the clicked pixel (the handle site's projection) and the front's true joint.
 
 Cabinets come from :func:`~screwgraph.world.cabinet.random_cabinet` exactly as the flow network's
-training data draws them (:func:`~screwgraph.perception.flow_dataset.generate_samples`: cabinet ``i`` of
+training data draws them (:func:`~screwgraph.flow_training.flow_dataset.generate_samples`: cabinet ``i`` of
 stream ``seed`` from ``numpy.random.default_rng([seed, i])``), so a stream the network was not trained
 on (training used ``[train_seed, i]``, validation ``[train_seed + 10000, i]``; see
-:mod:`~screwgraph.perception.train_flow`) gives cabinets it never saw. The camera, the other fronts'
-states and the depth noise follow :class:`~screwgraph.perception.flow_dataset.FlowDatasetConfig` (camera
+:mod:`~screwgraph.flow_training.train_flow`) gives cabinets it never saw. The camera, the other fronts'
+states and the depth noise follow :class:`~screwgraph.flow_training.flow_dataset.FlowDatasetConfig` (camera
 0.8-2 m away, up to 65 deg to the side, -10 to 60 deg elevation, noise 0-3 mm at 1 m growing with
 distance squared), but at the default camera's 640 x 480 and in colour, which the geometric mask needs.
 Only the target's joint state is drawn differently: closed with probability ``p_closed``, otherwise a
@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.perception.flow_dataset import KIND_NAMES, FlowDatasetConfig
+from screwgraph.flow_training.flow_dataset import KIND_NAMES, FlowDatasetConfig
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.world.camera import add_depth_noise
 
@@ -134,10 +134,10 @@ def generate_views(config: ViewConfig, progress=None):
 
 
 class _ColourRenderer:
-    """A :class:`~screwgraph.perception.flow_dataset.FrontViewRenderer` with a colour camera."""
+    """A :class:`~screwgraph.flow_training.flow_dataset.FrontViewRenderer` with a colour camera."""
 
     def __init__(self, cabinet, config: ViewConfig):
-        from screwgraph.perception.flow_dataset import FrontViewRenderer
+        from screwgraph.flow_training.flow_dataset import FrontViewRenderer
         from screwgraph.world.camera import CAMERA_NAME, SimCamera
 
         self.config = config

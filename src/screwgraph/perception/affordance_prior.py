@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph.affordance_factor import TwistPrior
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.point_cloud import fit_plane

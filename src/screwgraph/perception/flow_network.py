@@ -9,7 +9,7 @@ Usage:
 Given the points of one masked part in the camera frame, :class:`FlowNetwork` predicts each point's
 articulation flow in the same frame: the direction in which the point moves when the part starts to
 open, scaled so that the fastest point of the part has flow 1 (FlowBot3D's normalised flow; see
-:mod:`~screwgraph.perception.flow_dataset` for the ground truth). The paper predicts the flow in the
+:mod:`~screwgraph.flow_training.flow_dataset` for the ground truth). The paper predicts the flow in the
 camera frame rather than a world frame so that it works for objects in any pose.
 
 Architecture: a compact PointNet++ (Qi et al. 2017), the backbone FlowBot3D uses, shrunk to 133 k
@@ -26,7 +26,7 @@ parameters so that it trains in minutes on a CPU:
 * a per-point linear head (64 -> 3).
 
 Input points are normalised first (centred, scaled into the unit ball; orientation kept): see
-:func:`~screwgraph.perception.flow_dataset.normalise_points`. The flow is scale- and translation-free,
+:func:`~screwgraph.flow_training.flow_dataset.normalise_points`. The flow is scale- and translation-free,
 so the network's output needs no un-normalising. Loss (FlowBot3D): the mean squared error of the
 normalised flow, plus ``cosine_weight`` times the mean ``1 - cos`` between predicted and true flow on
 the moving points.
@@ -42,7 +42,7 @@ import torch
 from torch import nn
 
 from screwgraph.errors import InputError
-from screwgraph.perception.flow_dataset import MOVING_FLOW_MIN, normalise_points
+from screwgraph.flow_training.flow_dataset import MOVING_FLOW_MIN, normalise_points
 
 #: The committed weights.
 DEFAULT_WEIGHTS_PATH = Path(__file__).resolve().parent.parent / "data" / "flow_network.pt"
@@ -190,7 +190,7 @@ class FlowNetwork(nn.Module):
     """Per-point articulation flow (B, N, 3) of normalised points (B, N, 3); see the module docstring.
 
     With ``part_indicator`` each point also carries one input feature, 1 on the clicked part and 0 on
-    the context around it (:class:`~screwgraph.perception.flow_dataset.FlowDatasetConfig`'s
+    the context around it (:class:`~screwgraph.flow_training.flow_dataset.FlowDatasetConfig`'s
     ``context_fraction``); SA1's and the last propagation's MLPs take it with the coordinates.
     ``context_points`` is how many of the :data:`NETWORK_POINTS` input points are context (0 without).
     """
@@ -300,7 +300,7 @@ def parameter_count(network: nn.Module) -> int:
 def flow_loss(predicted: torch.Tensor, target: torch.Tensor, cosine_weight: float = 0.1) -> torch.Tensor:
     """FlowBot3D's loss: mean squared error of the normalised flow (summed over x, y, z, averaged over
     points), plus ``cosine_weight`` times the mean ``1 - cos`` on points whose true flow is at least
-    :data:`~screwgraph.perception.flow_dataset.MOVING_FLOW_MIN` long."""
+    :data:`~screwgraph.flow_training.flow_dataset.MOVING_FLOW_MIN` long."""
     mse = ((predicted - target) ** 2).sum(-1).mean()
     if cosine_weight == 0.0:
         return mse
@@ -330,7 +330,7 @@ def load_flow_network(path: str | Path | None = None) -> FlowNetwork:
     path = Path(DEFAULT_WEIGHTS_PATH if path is None else path)
     if not path.is_file():
         raise InputError(f"no flow-network weights at {path}; train them with "
-                         f"`python -m screwgraph.perception.train_flow --out {path}`")
+                         f"`python -m screwgraph.flow_training.train_flow --out {path}`")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
         metadata = checkpoint.get("metadata", {})

@@ -58,7 +58,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from screwgraph.affordance_factor import TwistPrior
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.affordance_prior import AffordanceFit, AffordanceFitConfig, prior_from_flow
@@ -232,7 +232,7 @@ def _context_cloud(frame: RGBDFrame, mask: np.ndarray, network) -> np.ndarray:
     a network without context)."""
     if not getattr(network, "context_points", 0):
         return np.zeros((0, 3))
-    from screwgraph.perception.flow_dataset import FlowDatasetConfig
+    from screwgraph.flow_training.flow_dataset import FlowDatasetConfig
 
     width = float(getattr(network, "metadata", {}).get("context_ring_m", FlowDatasetConfig.context_ring_m))
     return masked_cloud(frame, context_ring(mask, frame.depth_m, frame.K, width)).points_cam

@@ -1,7 +1,7 @@
 """The simulated iiwa: a joint impedance controller with gravity compensation on a MuJoCo model.
 
 :class:`SimRobot` implements :class:`screwgraph.robot_interface.RobotInterface` on any ``MjModel`` that
-contains the robot of :mod:`screwgraph.iiwa_model`, attached with a name prefix or not. Like the
+contains the robot of :mod:`screwgraph.robots.iiwa14`, attached with a name prefix or not. Like the
 iiwa's joint impedance mode it commands, on every physics step,
 
     tau = K (q_d - q) - D qdot + b(q, qdot),     D_i = 2 zeta sqrt(K_i M_ii(q)),
@@ -23,7 +23,7 @@ import numpy as np
 
 from screwgraph.errors import InputError, ScrewgraphError
 from screwgraph.robot_interface import JointLimits
-from screwgraph.iiwa_model import (
+from screwgraph.robots.iiwa14 import (
     ARM_JOINT_NAMES,
     FINGER_JOINT_NAMES,
     GRASP_SITE,

@@ -1,7 +1,7 @@
 """A simulated world ready for a trial: a scene with the iiwa attached, its robot, camera and ground truth.
 
 :class:`SimWorld` builds a :class:`~screwgraph.world.scene.SceneDescription` with the robot of
-:mod:`screwgraph.iiwa_model` (names prefixed ``robot/``), puts the arm in its home posture with the gripper
+:mod:`screwgraph.robots.iiwa14` (names prefixed ``robot/``), puts the arm in its home posture with the gripper
 open, and exposes
 
 * ``robot``: a :class:`~screwgraph.world.sim_robot.SimRobot` (the ``RobotInterface`` a controller drives);
@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.iiwa_model import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRIPPER_STROKE_M, HOME_Q_RAD, iiwa_spec
+from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRIPPER_STROKE_M, HOME_Q_RAD, iiwa_spec
 from screwgraph.screw import JointType, exp_twist, twist_from_joint
 from screwgraph.synthetic import JointTruth
 from screwgraph.world.cabinet import FrontSpec

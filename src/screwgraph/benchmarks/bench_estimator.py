@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.estimator import EstimatorConfig
+from screwgraph.estimation.batch_estimator import EstimatorConfig
 from screwgraph.noise_profile import NOISE_PROFILES
-from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
+from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.synthetic import noisy_pose, sample_door
 
 WINDOW = 20
@@ -52,7 +52,7 @@ def bench_online(sizes: list[int], seed: int = 0) -> list[dict]:
 
 
 def _batch_time(est: OnlineArticulationEstimator, n: int) -> float:
-    from screwgraph.estimator import estimate_articulation
+    from screwgraph.estimation.batch_estimator import estimate_articulation
 
     start = time.perf_counter()
     estimate_articulation(est.trajectory().subset(np.arange(n)), est.config.estimator)

@@ -30,11 +30,11 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph import articulation_graph as ag
-from screwgraph.affordance_factor import TwistPrior
-from screwgraph.articulation_estimate import ArticulationEstimate
+from screwgraph.estimation import articulation_graph as ag
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.estimation.articulation_estimate import ArticulationEstimate
 from screwgraph.errors import InputError
-from screwgraph.estimator import (
+from screwgraph.estimation.batch_estimator import (
     EstimatorConfig,
     ModelFit,
     estimate_from_fits,
@@ -42,9 +42,9 @@ from screwgraph.estimator import (
     fit_rigid,
     model_fit_from_values,
 )
-from screwgraph.initial_guess import MIN_LEVER_M, candidate_twists_world, project_thetas
-from screwgraph.joint_parameters import read_twist
-from screwgraph.measurement_selection import MeasurementSelector
+from screwgraph.estimation.initial_guess import MIN_LEVER_M, candidate_twists_world, project_thetas
+from screwgraph.estimation.joint_parameters import read_twist
+from screwgraph.estimation.measurement_selection import MeasurementSelector
 from screwgraph.trajectory import Trajectory
 
 

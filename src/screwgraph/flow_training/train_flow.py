@@ -1,10 +1,10 @@
 """Training and evaluation of the articulation-flow network on rendered procedural cabinets.
 
 Usage:
-    python -m screwgraph.perception.train_flow --out src/screwgraph/data/flow_network.pt
-    python -m screwgraph.perception.train_flow --out /tmp/flow.pt --samples 400 --epochs 2 --unseen-samples 0
+    python -m screwgraph.flow_training.train_flow --out src/screwgraph/data/flow_network.pt
+    python -m screwgraph.flow_training.train_flow --out /tmp/flow.pt --samples 400 --epochs 2 --unseen-samples 0
 
-The training data (:mod:`~screwgraph.perception.flow_dataset`) is rendered into ``--data-dir`` (default
+The training data (:mod:`~screwgraph.flow_training.flow_dataset`) is rendered into ``--data-dir`` (default
 ``results/flow-data``, not committed) the first time and read from there afterwards. Three disjoint
 streams of random cabinets are used: training ``[seed, i]``, validation ``[seed + 10000, i]`` and, after
 training, a test on cabinets never seen ``[seed + 20000, i]`` (:data:`VAL_SEED_OFFSET`,
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from screwgraph.errors import InputError
-from screwgraph.perception.flow_dataset import (KIND_NAMES, MOVING_FLOW_MIN, FlowDatasetConfig, generate_dataset_files,
+from screwgraph.flow_training.flow_dataset import (KIND_NAMES, MOVING_FLOW_MIN, FlowDatasetConfig, generate_dataset_files,
                                                 generate_samples, load_dataset, normalise_points,
                                                 prefer_single_thread_rendering, stack_samples)
 from screwgraph.perception.flow_network import (FlowNetwork, flow_loss, parameter_count, point_geometry,
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     network, history = train_flow_network(train, val, config, log=lambda s: print(s, flush=True))
     t_fit = time.perf_counter() - t0
-    result = {"command": "python -m screwgraph.perception.train_flow " + " ".join(argv if argv is not None else []),
+    result = {"command": "python -m screwgraph.flow_training.train_flow " + " ".join(argv if argv is not None else []),
               "train_config": asdict(config), "dataset_config": asdict(data_config), "train_samples": len(train),
               "val_samples": len(val), "parameters": parameter_count(network), "dataset_seconds": t_train + t_val,
               "train_seconds": t_fit, "history": history}

@@ -11,6 +11,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from screwgraph.estimation.geometric_fits import fit_circle, fit_line
+from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
 from screwgraph.screw import normalize_twist, transform_twist
 from screwgraph.trajectory import Trajectory
 
@@ -82,21 +84,19 @@ def orient_thetas(xi_ref: np.ndarray, thetas: np.ndarray) -> tuple[np.ndarray, n
 
 def candidate_twists_world(trajectory: Trajectory) -> list[np.ndarray]:
     """Closed-form guesses of the spatial twist from the data alone (any joint type, any scale)."""
-    from screwgraph import baselines  # baselines import nothing of the estimator; kept lazy for start-up
-
     candidates = []
     if trajectory.has_orientation:
-        candidates.append(np.asarray(baselines.two_pose_estimate(trajectory).twist_world))
+        candidates.append(np.asarray(two_pose_estimate(trajectory).twist_world))
         middle = trajectory.subset(np.arange(0, len(trajectory) // 2 + 1))
         if len(middle) >= 2:
-            candidates.append(np.asarray(baselines.two_pose_estimate(middle).twist_world))
+            candidates.append(np.asarray(two_pose_estimate(middle).twist_world))
     points = trajectory.positions_world
     if len(points) >= 3:
-        circle = baselines.fit_circle(points)
+        circle = fit_circle(points)
         if np.isfinite(circle.radius) and circle.radius < 1e3:
             n = np.asarray(circle.normal)
             candidates.append(np.r_[n, -np.cross(n, circle.centre)])
-        line = baselines.fit_line(points)
+        line = fit_line(points)
         candidates.append(np.r_[np.zeros(3), line.direction])
         candidates += _large_hinges(points[0], np.asarray(line.direction))
     elif len(points) == 2:

@@ -1,4 +1,4 @@
-"""The scene of one trial, built from its :class:`~screwgraph.experiments.trial_config.TrialConfig`.
+"""The scene of one trial, built from its :class:`~screwgraph.trials.trial_config.TrialConfig`.
 
 :func:`trial_scene` gives the scene, the object fronts to hand to
 :class:`~screwgraph.world.sim_world.SimWorld` and the object's placement: without ``object_file`` the
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from screwgraph.experiments.trial_config import TrialConfig
+from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.world.object_placement import place_object_in_reach
 from screwgraph.world.scene import ObjectPlacement, SceneDescription
 from screwgraph.world.sim_world import ObjectFront, T_world_base_of

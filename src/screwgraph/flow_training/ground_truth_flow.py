@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.perception import flow_dataset
+from screwgraph.flow_training import flow_dataset
 from screwgraph.perception.point_cloud import masked_cloud
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.screw import JointType

@@ -27,7 +27,7 @@ from functools import partial
 import gtsam
 import numpy as np
 
-from screwgraph.joint_parameters import twist_and_jacobian
+from screwgraph.estimation.joint_parameters import twist_and_jacobian
 
 
 def articulation_error(

@@ -22,7 +22,7 @@ import numpy as np
 
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, paper_joint_type
-from screwgraph.type_evidence import (
+from screwgraph.estimation.type_evidence import (
     TypeEvidenceConfig,
     curvature_sigma,
     curvature_vector,

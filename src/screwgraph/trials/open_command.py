@@ -87,7 +87,7 @@ def parse_click(text: str | None) -> tuple[float, float] | None:
 
 
 def trial_config_from_args(args):
-    from screwgraph.experiments.open_trial import TrialConfig
+    from screwgraph.trials.open_trial import TrialConfig
     from screwgraph.world.scene import DEFAULT_SCENE
     from screwgraph.world.scene_io import load_scene
 
@@ -124,7 +124,7 @@ def unreachable_message(result) -> str:
 
 def write_estimate_plot(result, path) -> Path:
     """The estimate-over-time PNG of a trial (type probabilities, axis error, opening)."""
-    from screwgraph.experiments.trial_pictures import plot_estimate_history
+    from screwgraph.trials.trial_pictures import plot_estimate_history
 
     history = result.history
     key = "opened" if result.opening_source == "truth" else "theta"  # estimated: along the estimate
@@ -137,8 +137,8 @@ def write_estimate_plot(result, path) -> Path:
 
 
 def run_from_args(args) -> int:
-    from screwgraph.experiments.open_trial import run_trial
-    from screwgraph.experiments.trial_pictures import write_gif
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_pictures import write_gif
 
     config = trial_config_from_args(args)
     if args.video is not None and Path(args.video).suffix.lower() != ".gif":

@@ -5,7 +5,7 @@ Usage:
 
 The default scene (:data:`~screwgraph.world.scene.DEFAULT_SCENE`) seen by its default camera
 (``SimWorld(DEFAULT_SCENE).camera``: 640 x 480), with the arm turned out of the view as a trial turns it
-before it captures (:data:`~screwgraph.experiments.network_prior.LOOK_AWAY_Q_RAD`), one click per front
+before it captures (:data:`~screwgraph.trials.network_prior.LOOK_AWAY_Q_RAD`), one click per front
 on the pixel of its handle site. The process is pinned to one CPU core, and torch and the BLAS of numpy
 and scipy run on one thread (:func:`~screwgraph.perception.blas_threads.set_blas_threads`; ``vision_prior``
 also does so during each call). Each front gets one warm-up call of
@@ -41,14 +41,14 @@ def _stats_ms(seconds) -> dict:
 
 
 def bench_vision(repeats: int = 20, n_subsets: int | None = None) -> dict:
-    """Per-front timings (see the module docstring); call after :func:`~screwgraph.bench_sim.pin_to_one_core`."""
+    """Per-front timings (see the module docstring); call after :func:`~screwgraph.benchmarks.bench_sim.pin_to_one_core`."""
     import torch
 
-    from screwgraph.experiments.network_prior import LOOK_AWAY_Q_RAD
+    from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD
     from screwgraph.perception.affordance_prior import METHODS, prior_from_flow
-    from screwgraph.perception.flow_dataset import prefer_single_thread_rendering
+    from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
     from screwgraph.perception.flow_network import load_flow_network
-    from screwgraph.perception.ground_truth_flow import front_mask
+    from screwgraph.flow_training.ground_truth_flow import front_mask
     from screwgraph.perception.point_cloud import project_points_world
     from screwgraph.perception.vision_prior import vision_prior
     from screwgraph.world.scene import DEFAULT_SCENE
@@ -109,7 +109,7 @@ def _cell(stats: dict) -> str:
 
 
 def run_from_args(args) -> int:
-    from screwgraph.bench_sim import pin_to_one_core
+    from screwgraph.benchmarks.bench_sim import pin_to_one_core
 
     if args.repeats < 1:
         raise InputError(f"--repeats must be at least 1; got {args.repeats}")

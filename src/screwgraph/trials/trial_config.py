@@ -1,4 +1,4 @@
-"""The configuration of one closed-loop opening trial (:func:`~screwgraph.experiments.open_trial.run_trial`).
+"""The configuration of one closed-loop opening trial (:func:`~screwgraph.trials.open_trial.run_trial`).
 
 :class:`TrialConfig` holds the world, the front or object to open, the starting guess, the targets, the
 estimator's and the controller's settings and the thresholds that score the trial; it checks them on
@@ -6,11 +6,11 @@ construction (raising InputError).
 
 Bring your own object (``object_file``): the file's worldbody replaces the scene's cabinets and objects,
 at ``object_pose`` or, without one, where :func:`~screwgraph.world.object_placement.place_object_in_reach` puts
-its handle in comfortable reach (see :func:`~screwgraph.experiments.trial_scene.trial_scene`).
+its handle in comfortable reach (see :func:`~screwgraph.trials.trial_scene.trial_scene`).
 ``object_joint`` is used only to score: without it the true joint is unknown, the prior must be ``none`` or
 ``network``, and the opening is the estimated one: how far the measured grasp moved along the final
 estimate (the largest value reached), the target then being set by the estimated type (``target_rad`` or
-``target_m``; see :mod:`~screwgraph.experiments.trial_scoring`).
+``target_m``; see :mod:`~screwgraph.trials.trial_scoring`).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ class TrialConfig:
         prior: the starting guess, one of ``none``, ``truth``, ``wrong``, ``noisy`` (drawn from the truth by
             :func:`~screwgraph.control.prior_source.make_prior`) or ``network`` (the vision prior: the camera
             captures, the simulated user clicks the handle, the flow network and the affordance fit give the
-            guess; see :mod:`screwgraph.experiments.network_prior`; on a vision failure the trial runs
+            guess; see :mod:`screwgraph.trials.network_prior`; on a vision failure the trial runs
             without a prior and ``TrialResult.vision`` says why).
         click_uv: with ``prior='network'``: the clicked pixel ``(u, v)``; None: where the handle projects.
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm

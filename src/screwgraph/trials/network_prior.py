@@ -1,6 +1,6 @@
 """The ``network`` prior source of a trial: clear the camera's view, capture, click, and run the vision prior.
 
-Usage (inside :func:`~screwgraph.experiments.open_trial.run_trial`, before the controller starts)::
+Usage (inside :func:`~screwgraph.trials.open_trial.run_trial`, before the controller starts)::
 
     observed = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame)
     guess, record = observed.guess, observed.record      # a PriorGuess and the trial's ``vision`` entry
@@ -38,8 +38,8 @@ import numpy as np
 
 from screwgraph.control.grasp_motions import JointMove
 from screwgraph.control.prior_source import PriorGuess
-from screwgraph.experiments.trial_pictures import axis_error_deg
-from screwgraph.iiwa_model import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.trials.trial_pictures import axis_error_deg
+from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
 from screwgraph.perception.point_cloud import project_points_world
 from screwgraph.perception.vision_prior import VisionPrior, vision_prior
 from screwgraph.robot_interface import RGBDFrame

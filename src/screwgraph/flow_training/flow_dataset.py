@@ -1,7 +1,7 @@
 """Training data for the flow network: rendered point clouds of one cabinet front and their articulation flow.
 
 Usage:
-    python -m screwgraph.perception.flow_dataset --out /tmp/flow-data --samples 2000 --seed 0
+    python -m screwgraph.flow_training.flow_dataset --out /tmp/flow-data --samples 2000 --seed 0
 
 One :class:`FlowSample` is what the network sees at run time: the depth pixels of ONE front (panel,
 handle and, for a drawer, its box), as the click segmentation masks it, back-projected into the OpenCV

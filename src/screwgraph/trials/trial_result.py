@@ -1,4 +1,4 @@
-"""The record of one trial (:func:`~screwgraph.experiments.open_trial.run_trial`).
+"""The record of one trial (:func:`~screwgraph.trials.open_trial.run_trial`).
 
 :class:`TrialResult` holds the outcome (success, or the failure: one of :data:`FAILURES`), the opening
 reached against the target, the true and estimated joint, the violations counted, the timings, the
@@ -96,7 +96,7 @@ class TrialResult:
                          f"({self.object_placement}; --object-pose {self.object_pose_text()})")
         lines.extend(f"note: {note}" for note in self.notes)
         if self.vision is not None:
-            from screwgraph.experiments.network_prior import vision_summary
+            from screwgraph.trials.network_prior import vision_summary
 
             lines.append(vision_summary(self.vision))
         lines.append(f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f}"

@@ -1,4 +1,4 @@
-"""Scoring one trial (:func:`~screwgraph.experiments.open_trial.run_trial`) with the simulator.
+"""Scoring one trial (:func:`~screwgraph.trials.open_trial.run_trial`) with the simulator.
 
 :func:`trial_target` gives the opening to reach, :func:`estimated_opening` the opening along the final
 estimate when the true joint is unknown, ``TrialScorer`` counts joint-range and speed violations and watches
@@ -18,8 +18,8 @@ import numpy as np
 
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.opening_schedule import measured_progress
-from screwgraph.experiments.trial_config import TrialConfig
-from screwgraph.iiwa_model import JOINT_LIMITS
+from screwgraph.trials.trial_config import TrialConfig
+from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.metrics import tangent_similarity
 from screwgraph.screw import JointType
 from screwgraph.world.sim_world import SimWorld

@@ -1,7 +1,7 @@
 """The paper's full-system experiment (Sec. V-C) in simulation: grasp a handle and open the front in closed loop.
 
 Usage:
-    from screwgraph.experiments.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import TrialConfig, run_trial
     result = run_trial(TrialConfig(front="front_a", prior="wrong", seed=0))
     print(result.success, result.opened, result.unit, result.failure)
     result = run_trial(TrialConfig(object_file="examples/objects/door.xml", handle_site="handle",
@@ -15,7 +15,7 @@ One trial (:func:`run_trial`, here): build the scene with the iiwa
 with the online estimator in the loop; the estimator sees only poses from encoders through forward
 kinematics. With ``prior='network'`` the guess comes from the camera instead: the arm turns out of the
 view, the camera captures, the simulated user clicks the handle, and the vision prior
-(:mod:`~screwgraph.experiments.network_prior`) is the guess. The simulator is consulted only to place
+(:mod:`~screwgraph.trials.network_prior`) is the guess. The simulator is consulted only to place
 the handle (the paper's user click), to draw priors from the truth, and to score: how far the front
 opened, whether the grasp slipped or was lost, whether any joint left its range or exceeded its
 datasheet speed, and the tangent similarity of the final estimate against the true joint over
@@ -23,14 +23,14 @@ datasheet speed, and the tangent similarity of the final estimate against the tr
 
 The trial's parts, each in its module (their names are re-exported here):
 
-* :mod:`~screwgraph.experiments.trial_config` -- :class:`TrialConfig`, the trial's settings, and bringing
+* :mod:`~screwgraph.trials.trial_config` -- :class:`TrialConfig`, the trial's settings, and bringing
   your own object (``object_file``);
-* :mod:`~screwgraph.experiments.trial_scene` -- :func:`trial_scene`, the scene and object fronts built
+* :mod:`~screwgraph.trials.trial_scene` -- :func:`trial_scene`, the scene and object fronts built
   from the config;
-* :mod:`~screwgraph.experiments.trial_scoring` -- the target opening (:func:`trial_target`), the
+* :mod:`~screwgraph.trials.trial_scoring` -- the target opening (:func:`trial_target`), the
   estimated opening for an unknown joint (:func:`estimated_opening`), the per-cycle watch of violations
   and of the grasp, and the tangent similarity;
-* :mod:`~screwgraph.experiments.trial_result` -- :class:`TrialResult`, the record of a trial, its
+* :mod:`~screwgraph.trials.trial_result` -- :class:`TrialResult`, the record of a trial, its
   summary and JSON form, and :data:`FAILURES`.
 """
 
@@ -45,13 +45,13 @@ import numpy as np
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.prior_source import make_prior
 from screwgraph.control.robot_kinematics import RobotKinematics
-from screwgraph.estimator import EstimatorConfig
-from screwgraph.experiments.trial_config import TrialConfig
-from screwgraph.experiments.trial_result import FAILURES, TrialResult
-from screwgraph.experiments.trial_scene import trial_scene
-from screwgraph.experiments.trial_scoring import (TrialScorer, estimated_opening, final_tangent_similarity,
+from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.trials.trial_config import TrialConfig
+from screwgraph.trials.trial_result import FAILURES, TrialResult
+from screwgraph.trials.trial_scene import trial_scene
+from screwgraph.trials.trial_scoring import (TrialScorer, estimated_opening, final_tangent_similarity,
                                                   trial_target)
-from screwgraph.online_estimator import OnlineArticulationEstimator, OnlineConfig
+from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.world.sim_world import SimWorld
 
 __all__ = ["FAILURES", "TrialConfig", "TrialResult", "estimated_opening", "run_trial", "trial_scene", "trial_target"]
@@ -74,7 +74,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
     ``t`` the simulated seconds since the trial began.
 
     With ``prior='network'``, ``on_vision(observation)`` receives the camera step's
-    :class:`~screwgraph.experiments.network_prior.Observation` (frame, click, mask, flow, fit) before the
+    :class:`~screwgraph.trials.network_prior.Observation` (frame, click, mask, flow, fit) before the
     approach starts.
 
     Raises InputError for a bad object file, handle site or joint; an unreachable handle is a trial
@@ -93,7 +93,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
         if on_frame is not None:
             on_frame(world, 0.0)
         if config.prior == "network":
-            from screwgraph.experiments.network_prior import observe_and_estimate
+            from screwgraph.trials.network_prior import observe_and_estimate
 
             observation = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame,
                                                seed=int(rng.integers(2**31)))

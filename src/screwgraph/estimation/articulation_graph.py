@@ -35,10 +35,10 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import A, B, T, X
 
-from screwgraph.articulation_factor import articulation_factor
-from screwgraph.gauge_factor import screw_gauge_factor
-from screwgraph.joint_parameters import joint_frame_gauge_factor, joint_parameter_value
-from screwgraph.kinematic_factor import kinematic_noise, pose_measurement_factor, position_measurement_factor
+from screwgraph.estimation.factors.articulation_factor import articulation_factor
+from screwgraph.estimation.factors.gauge_factor import screw_gauge_factor
+from screwgraph.estimation.joint_parameters import joint_frame_gauge_factor, joint_parameter_value
+from screwgraph.estimation.factors.kinematic_factor import kinematic_noise, pose_measurement_factor, position_measurement_factor
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.trajectory import Trajectory
 

@@ -6,7 +6,7 @@ Usage:
     screwgraph demo --click 300,310               # the simulated user clicks this pixel (u = column, v = row)
     screwgraph demo --video results/demo/demo.gif # also an animated GIF of the camera
 
-The paper's full-system protocol in simulation (:func:`~screwgraph.experiments.open_trial.run_trial` with
+The paper's full-system protocol in simulation (:func:`~screwgraph.trials.open_trial.run_trial` with
 ``prior='network'``): the built-in scene (:data:`~screwgraph.world.scene.DEFAULT_SCENE`: one cabinet of
 four fronts that look alike but open four ways), the arm turns out of the camera's view, the camera
 captures, a simulated user clicks the handle of the chosen front (or ``--click``), the clicked part is
@@ -95,12 +95,12 @@ def front_under_click(scene, click_uv) -> str | None:
 def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_OUT, video: str | None = None,
              seed: int = 0, time_limit_s: float = 30.0, progress=None):
     """Run the demo and write its files; returns the summary (as written to ``summary.json``) and the
-    :class:`~screwgraph.experiments.open_trial.TrialResult`.
+    :class:`~screwgraph.trials.open_trial.TrialResult`.
 
     ``front``: the front to open (default :data:`DEFAULT_FRONT`, or with ``click_uv`` the front under the
     click; a click on none of them opens the default front, without a prior if the click gives none).
     """
-    from screwgraph.experiments.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import TrialConfig, run_trial
     from screwgraph.world.scene import DEFAULT_SCENE
 
     wall_start = time.perf_counter()
@@ -159,7 +159,7 @@ def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_
     observation = seen["observation"]
     files = _pictures(observation, result, out)
     if video is not None:
-        from screwgraph.experiments.trial_pictures import write_gif
+        from screwgraph.trials.trial_pictures import write_gif
 
         files["video"] = str(write_gif(frames, video, VIDEO_FPS))
     record = result.to_json_dict()
@@ -180,7 +180,7 @@ def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_
 
 
 def _vision_line(record: dict) -> str:
-    from screwgraph.experiments.network_prior import vision_summary
+    from screwgraph.trials.network_prior import vision_summary
 
     t = record["timings_s"]
     stages = ", ".join(f"{k} {1000 * t[k]:.0f} ms" for k in ("segment", "network", "fit") if k in t)
@@ -194,7 +194,7 @@ def _pictures(observation, result, out: Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from screwgraph.experiments.open_command import write_estimate_plot
+    from screwgraph.trials.open_command import write_estimate_plot
 
     frame, vision = observation.frame, observation.vision
     files = {}
@@ -344,7 +344,7 @@ def summary_markdown(summary: dict, result) -> str:
 
 
 def run_from_args(args) -> int:
-    from screwgraph.experiments.open_command import parse_click
+    from screwgraph.trials.open_command import parse_click
 
     click = parse_click(args.click)
     if not (np.isfinite(args.time_limit) and args.time_limit > 0):
