@@ -11,7 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from screwgraph.estimation.geometric_fits import fit_circle, fit_line
-from screwgraph.estimation.two_pose_shortcut import ClosedFormEstimate, two_pose_estimate
+from screwgraph.estimation.two_pose_shortcut import (
+    ClosedFormEstimate,
+    two_pose_estimate,
+)
 from screwgraph.experiments.baselines import (
     CIRCLE_PARAMETERS,
     LINE_PARAMETERS,

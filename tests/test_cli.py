@@ -52,10 +52,10 @@ def test_missing_file_exits_2(tmp_path, capsys):
 
 
 def test_hand_guiding_experiment_writes_json_markdown_and_png(tmp_path, capsys, monkeypatch):
-    from screwgraph.experiments import hand_guiding
+    from screwgraph.experiments import hand_guiding_scoring
 
-    monkeypatch.setattr(hand_guiding, "WINDOWS_DEG", (1.0, 10.0))
-    monkeypatch.setattr(hand_guiding, "N_STUDY", (3, 10))
+    monkeypatch.setattr(hand_guiding_scoring, "WINDOWS_DEG", (1.0, 10.0))
+    monkeypatch.setattr(hand_guiding_scoring, "N_STUDY", (3, 10))
     assert main(["experiment", "hand-guiding", "--trials", "1", "--no-real", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     door = results["synthetic"]["encoder"]["door"]["n"]["10"]["screwgraph"]

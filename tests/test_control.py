@@ -13,8 +13,8 @@ import pytest
 
 from screwgraph.control.differential_ik import DifferentialIK, IKConfig, pose_error
 from screwgraph.control.exploration import CompliantProbe, Exploration, probe_directions
+from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_controller import (
-    OpeningConfig,
     OpeningController,
     follow_measured_rotation,
     grasp_candidates,
@@ -27,12 +27,21 @@ from screwgraph.control.opening_schedule import (
     path_residuals_m,
     target_pose,
 )
-from screwgraph.control.prior_source import PRIOR_KINDS, make_prior, pull_back_twist_world
+from screwgraph.control.prior_source import (
+    PRIOR_KINDS,
+    make_prior,
+    pull_back_twist_world,
+)
 from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
 from screwgraph.errors import InputError
-from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
 from screwgraph.metrics import axis_angle_error
-from screwgraph.screw import JointType, point_velocity, screw_parameters_from_twist, twist_from_joint
+from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.screw import (
+    JointType,
+    point_velocity,
+    screw_parameters_from_twist,
+    twist_from_joint,
+)
 from screwgraph.synthetic import JointTruth
 from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 from screwgraph.world.sim_world import SimWorld

@@ -10,12 +10,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
-from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation, fit_joint_model, fit_rigid
+from screwgraph.estimation.batch_estimator import (
+    EstimatorConfig,
+    estimate_articulation,
+    fit_joint_model,
+    fit_rigid,
+)
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import MeasurementNoise, noise_profile
-from screwgraph.screw import JointType, closest_point_on_axis, screw_parameters_from_twist
+from screwgraph.screw import (
+    JointType,
+    closest_point_on_axis,
+    screw_parameters_from_twist,
+)
 from screwgraph.synthetic import measure, noisy_pose, sample_door, sample_drawer
 from screwgraph.trajectory import Trajectory
 

@@ -27,7 +27,15 @@ import numpy as np
 import pytest
 
 from screwgraph.estimation.factors.articulation_factor import articulation_factor
-from screwgraph.estimation.factors.gauge_factor import SCREW_GAUGE_SIGMA, screw_gauge_factor, screw_gauge_residual
+from screwgraph.estimation.factors.gauge_factor import (
+    SCREW_GAUGE_SIGMA,
+    screw_gauge_factor,
+    screw_gauge_residual,
+)
+from screwgraph.estimation.factors.kinematic_factor import (
+    kinematic_noise,
+    position_measurement_factor,
+)
 from screwgraph.estimation.joint_parameters import (
     JOINT_FRAME_GAUGE_SIGMA,
     insert_joint_parameter,
@@ -35,7 +43,6 @@ from screwgraph.estimation.joint_parameters import (
     read_twist,
     twist_prior_factor,
 )
-from screwgraph.estimation.factors.kinematic_factor import kinematic_noise, position_measurement_factor
 
 STEP = 1e-6
 #: Absolute tolerance on Jacobian entries (see the module docstring).

@@ -13,9 +13,16 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from screwgraph.errors import InputError  # noqa: E402
-from screwgraph.flow_training.flow_dataset import (KIND_NAMES, FlowDatasetConfig, FrontViewRenderer,  # noqa: E402
-                                                generate_samples, load_dataset, normalise_points, save_dataset,
-                                                stack_samples)
+from screwgraph.flow_training.flow_dataset import (  # noqa: E402
+    KIND_NAMES,
+    FlowDatasetConfig,
+    FrontViewRenderer,
+    generate_samples,
+    load_dataset,
+    normalise_points,
+    save_dataset,
+    stack_samples,
+)
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec  # noqa: E402
 
 needs_torch = pytest.mark.skipif(importlib.util.find_spec("torch") is None,
@@ -197,9 +204,12 @@ def test_predict_flow_is_finite_and_unchanged_by_translating_or_scaling_the_poin
 def test_tiny_training_run_decreases_the_loss():
     import torch
 
-    from screwgraph.perception.flow_network import flow_loss
-    from screwgraph.flow_training.train_flow import PreparedData, TrainConfig, train_flow_network
-
+    from screwgraph.flow_training.flow_loss import flow_loss
+    from screwgraph.flow_training.train_flow import (
+        PreparedData,
+        TrainConfig,
+        train_flow_network,
+    )
     from screwgraph.perception.flow_network import FlowNetwork
 
     torch.set_num_threads(1)
@@ -223,7 +233,11 @@ def test_tiny_training_run_decreases_the_loss():
 
 @needs_torch
 def test_saved_weights_load_back_with_the_same_predictions(tmp_path):
-    from screwgraph.perception.flow_network import FlowNetwork, load_flow_network, save_flow_network
+    from screwgraph.perception.flow_network import (
+        FlowNetwork,
+        load_flow_network,
+        save_flow_network,
+    )
 
     network = FlowNetwork(part_indicator=True, context_points=100).eval()
     path = save_flow_network(network, tmp_path / "w.pt", {"note": "test"})
@@ -241,8 +255,12 @@ def test_saved_weights_load_back_with_the_same_predictions(tmp_path):
 
 @needs_torch
 def test_committed_weights_predict_the_flow_of_unseen_cabinets():
-    from screwgraph.perception.flow_network import DEFAULT_WEIGHTS_PATH, load_flow_network, predict_flow
     from screwgraph.flow_training.train_flow import evaluate_on_unseen_cabinets
+    from screwgraph.perception.flow_network import (
+        DEFAULT_WEIGHTS_PATH,
+        load_flow_network,
+        predict_flow,
+    )
 
     if not DEFAULT_WEIGHTS_PATH.is_file():
         pytest.skip(f"no committed weights at {DEFAULT_WEIGHTS_PATH}; "
@@ -274,7 +292,7 @@ def test_predict_flow_batch_equals_one_cloud_at_a_time():
 def test_predict_flow_batch_with_context_marks_it_and_returns_the_part_flow_only():
     import torch
 
-    from screwgraph.flow_training.flow_dataset import normalise_points
+    from screwgraph.perception.articulation_flow import normalise_points
     from screwgraph.perception.flow_network import FlowNetwork
 
     torch.manual_seed(0)
@@ -306,7 +324,10 @@ def test_predict_flow_batch_with_context_marks_it_and_returns_the_part_flow_only
 def test_farthest_point_sampling_in_numpy_picks_the_same_points_as_torch():
     import torch
 
-    from screwgraph.perception.flow_network import _farthest_point_sampling_torch, farthest_point_sampling
+    from screwgraph.perception.pointnet_layers import (
+        _farthest_point_sampling_torch,
+        farthest_point_sampling,
+    )
 
     rng = np.random.default_rng(4)
     for shape, m in (((1, 512, 3), 128), ((3, 128, 3), 32), ((2, 40, 3), 16)):

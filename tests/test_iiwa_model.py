@@ -157,7 +157,7 @@ def test_tcp_force_deflects_the_arm_as_the_joint_springs_predict(stiffness_nm_ra
     mujoco.mj_jacSite(model, data, jacp, None, model.site(GRASP_SITE).id)
     J = jacp[:, :7]
     predicted_m = J @ (J.T @ force_world_n) / stiffness_nm_rad  # dx = J K^-1 J^T f
-    _run(robot, 1.5, lambda: _push_at_tcp(model, data, "gripper", GRASP_SITE, force_world_n))
+    _run(robot, 1.5, lambda model=model, data=data: _push_at_tcp(model, data, "gripper", GRASP_SITE, force_world_n))
     deflection_m = robot.tcp_pose_sim()[:3, 3] - p_start
     # Linearised statics: 5% covers the change of the Jacobian over the (up to 2.6 cm) deflection, where
     # the measured gap is 2%.
@@ -170,7 +170,7 @@ def test_soft_arm_gives_way_at_least_ten_times_more_than_stiff_arm():
         model, data, robot = _standalone()
         robot.set_stiffness(np.full(7, stiffness_nm_rad))
         p_start = robot.tcp_pose_sim()[:3, 3].copy()
-        _run(robot, 1.5, lambda: _push_at_tcp(model, data, "gripper", GRASP_SITE, np.array([0, 0, -10.0])))
+        _run(robot, 1.5, lambda model=model, data=data: _push_at_tcp(model, data, "gripper", GRASP_SITE, np.array([0, 0, -10.0])))
         deflections_m.append(np.linalg.norm(robot.tcp_pose_sim()[:3, 3] - p_start))
     assert deflections_m[0] > 0.01 and deflections_m[0] > 10 * deflections_m[1]
 

@@ -15,9 +15,12 @@ import pytest
 from screwgraph.errors import InputError
 from screwgraph.estimation.batch_estimator import EstimatorConfig
 from screwgraph.estimation.measurement_selection import MeasurementSelector
+from screwgraph.estimation.online_estimator import (
+    OnlineArticulationEstimator,
+    OnlineConfig,
+)
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import noise_profile
-from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.screw import JointType, point_velocity
 from screwgraph.synthetic import noisy_pose, sample_door, sample_drawer
 

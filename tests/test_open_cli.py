@@ -13,8 +13,12 @@ import pytest
 from screwgraph.cli import main
 from screwgraph.errors import InputError
 from screwgraph.screw import JointType
+from screwgraph.world.object_placement import (
+    PLACEMENT_HEIGHT_RANGE_M,
+    PLACEMENT_REACH_M,
+    place_object_in_reach,
+)
 from screwgraph.world.scene import ObjectPlacement, SceneDescription
-from screwgraph.world.object_placement import PLACEMENT_HEIGHT_RANGE_M, PLACEMENT_REACH_M, place_object_in_reach
 from screwgraph.world.sim_world import ObjectFront, SimWorld, T_world_base_of
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,20 +11,44 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior  # noqa: E402
 from screwgraph.errors import InputError  # noqa: E402
+from screwgraph.estimation.factors.affordance_factor import TwistPrior  # noqa: E402
+from screwgraph.flow_training.ground_truth_flow import (  # noqa: E402
+    flow_by_moving_the_joint,
+    front_flow_in_frame,
+    front_mask,
+)
 from screwgraph.perception import PerceptionError  # noqa: E402
-from screwgraph.perception.affordance_prior import METHODS, AffordanceFitConfig, prior_from_flow  # noqa: E402
-from screwgraph.perception.click_segmentation import GeometricSegmentationConfig, segment_click  # noqa: E402
-from screwgraph.flow_training.ground_truth_flow import (flow_by_moving_the_joint, front_flow_in_frame,  # noqa: E402
-                                                     front_mask)
-from screwgraph.perception.point_cloud import (context_ring, depth_noise_m, fit_plane, masked_cloud, normals_cam,  # noqa: E402
-                                               organized_points_cam, pixels_from_points_cam,
-                                               project_points_world, rays_cam_from_pixels, transform_points)
+from screwgraph.perception.affordance_prior import (  # noqa: E402
+    METHODS,
+    AffordanceFitConfig,
+    prior_from_flow,
+)
+from screwgraph.perception.click_segmentation import (  # noqa: E402
+    GeometricSegmentationConfig,
+    segment_click,
+)
+from screwgraph.perception.point_cloud import (  # noqa: E402
+    context_ring,
+    depth_noise_m,
+    fit_plane,
+    masked_cloud,
+    normals_cam,
+    organized_points_cam,
+    pixels_from_points_cam,
+    project_points_world,
+    rays_cam_from_pixels,
+    transform_points,
+)
 from screwgraph.screw import point_velocity, screw_parameters_from_twist  # noqa: E402
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec, front_joint_truth  # noqa: E402
 from screwgraph.world.camera import SimCamera  # noqa: E402
-from screwgraph.world.scene import DEFAULT_SCENE, CameraPlacement, SceneDescription, build_scene  # noqa: E402
+from screwgraph.world.scene import (  # noqa: E402
+    DEFAULT_SCENE,
+    CameraPlacement,
+    SceneDescription,
+    build_scene,
+)
 
 SIX_KINDS = (("left", "slider", "right"), ("top", "drawer", "bottom"))
 
@@ -225,7 +249,7 @@ def test_mask_in_a_region_of_interest_is_the_whole_images_mask(default_view, six
     reference = {}
     with monkeypatch.context() as patch:
         patch.setattr(segmentation_crop, "_initial_roi", _whole_image_roi)
-        for (model, data, frame), name in cases:
+        for (_model, data, frame), name in cases:
             reference[name] = segment_click(frame, *handle_pixel(data, frame, name)).mask
     if roi == "tiny":
         monkeypatch.setattr(segmentation_crop, "_initial_roi",
@@ -240,7 +264,7 @@ def test_mask_in_a_region_of_interest_is_the_whole_images_mask(default_view, six
             super().__init__(frame, box)
 
     monkeypatch.setattr(segmentation_crop, "_Crop", RecordingCrop)
-    for (model, data, frame), name in cases:
+    for (_model, data, frame), name in cases:
         crops.clear()
         mask = segment_click(frame, *handle_pixel(data, frame, name)).mask
         assert np.array_equal(mask, reference[name]), (name, roi)
@@ -437,7 +461,7 @@ def test_revolute_jacobian_matches_numerical_derivatives():
         q = rng.normal(size=3)
         J, E = _revolute_jacobian(points, omega, q)
 
-        def residual(theta):
+        def residual(theta, omega=omega, q=q, E=E):
             w, y = omega + theta[:3], theta[3:]
             return (flow - np.cross(w, points - (q + E @ y))).ravel()
 
@@ -470,7 +494,11 @@ def test_limited_blas_threads_sets_one_thread_inside_and_restores_the_count():
 
     importlib.import_module("scipy.linalg")  # loads scipy's OpenBLAS too
 
-    from screwgraph.perception.blas_threads import limited_blas_threads, openblas_libraries, set_blas_threads
+    from screwgraph.perception.blas_threads import (
+        limited_blas_threads,
+        openblas_libraries,
+        set_blas_threads,
+    )
 
     libraries = openblas_libraries()
     if not libraries:

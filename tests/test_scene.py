@@ -13,13 +13,29 @@ import pytest  # noqa: E402
 
 from screwgraph.errors import InputError  # noqa: E402
 from screwgraph.screw import JointType  # noqa: E402
-from screwgraph.world.cabinet import (FRONT_KINDS, CabinetSpec, FrontSpec, front_joint_truth,  # noqa: E402
-                                      random_cabinet)
+from screwgraph.world.cabinet import (  # noqa: E402
+    FRONT_KINDS,
+    CabinetSpec,
+    FrontSpec,
+    front_joint_truth,
+    random_cabinet,
+)
 from screwgraph.world.camera import SimCamera, intrinsics_from_fovy, segment_ids  # noqa: E402
 from screwgraph.world.objects import add_object_file, find_joint, find_site  # noqa: E402
-from screwgraph.world.scene import (DEFAULT_SCENE, CameraPlacement, ObjectPlacement, SceneDescription,  # noqa: E402
-                                    build_scene, build_scene_spec)
-from screwgraph.world.scene_io import load_scene, save_scene, scene_from_dict, scene_to_dict  # noqa: E402
+from screwgraph.world.scene import (  # noqa: E402
+    DEFAULT_SCENE,
+    CameraPlacement,
+    ObjectPlacement,
+    SceneDescription,
+    build_scene,
+    build_scene_spec,
+)
+from screwgraph.world.scene_io import (  # noqa: E402
+    load_scene,
+    save_scene,
+    scene_from_dict,
+    scene_to_dict,
+)
 
 EXAMPLE_TOML = os.path.join(os.path.dirname(__file__), "..", "examples", "scene_default.toml")
 SEEDS = (0, 1, 2, 3)

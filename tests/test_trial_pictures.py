@@ -7,7 +7,11 @@ import pytest
 from PIL import Image
 
 from screwgraph.errors import InputError
-from screwgraph.trials.trial_pictures import axis_error_deg, plot_estimate_history, write_gif
+from screwgraph.trials.trial_pictures import (
+    axis_error_deg,
+    plot_estimate_history,
+    write_gif,
+)
 
 
 def test_gif_has_every_frame(tmp_path):

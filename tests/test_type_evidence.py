@@ -6,12 +6,9 @@ import numpy as np
 import pytest
 from scipy.special import i0
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
 from screwgraph.estimation.batch_estimator import estimate_articulation, fit_joint_model
-from screwgraph.noise_profile import MeasurementNoise, noise_profile
-from screwgraph.screw import JointType
-from screwgraph.synthetic import measure, sample_door, sample_drawer
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.estimation.type_evidence import (
     TypeEvidenceConfig,
     curvature_sigma,
@@ -21,6 +18,9 @@ from screwgraph.estimation.type_evidence import (
     prefer_revolute,
     revolute_probability,
 )
+from screwgraph.noise_profile import MeasurementNoise, noise_profile
+from screwgraph.screw import JointType
+from screwgraph.synthetic import measure, sample_door, sample_drawer
 
 NOISY = noise_profile("noisy")
 

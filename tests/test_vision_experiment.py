@@ -11,9 +11,15 @@ import pytest
 
 from screwgraph.cli import main
 from screwgraph.errors import InputError
+from screwgraph.experiments.vision_metrics import (
+    balanced_accuracy,
+    flow_score,
+    pooled_rmse,
+    score_prior,
+    true_twist,
+    wilson_interval,
+)
 from screwgraph.flow_training.flow_dataset import KIND_NAMES
-from screwgraph.experiments.vision_metrics import (balanced_accuracy, flow_score, pooled_rmse, score_prior,
-                                                   true_twist, wilson_interval)
 
 
 def _rot_x(deg: float) -> np.ndarray:

@@ -16,13 +16,17 @@ import pytest  # noqa: E402
 from screwgraph.cli import main  # noqa: E402
 from screwgraph.control.prior_source import PRIOR_KINDS, PRIOR_SOURCES, make_prior  # noqa: E402
 from screwgraph.errors import InputError  # noqa: E402
-from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD, compare_with_truth, handle_click  # noqa: E402
-from screwgraph.trials.open_trial import TrialConfig, run_trial  # noqa: E402
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
 from screwgraph.perception.flow_network import NETWORK_POINTS, load_flow_network  # noqa: E402
 from screwgraph.perception.vision_prior import STAGES, vision_prior  # noqa: E402
 from screwgraph.robot_interface import RGBDFrame  # noqa: E402
+from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
 from screwgraph.screw import JointType  # noqa: E402
+from screwgraph.trials.network_prior import (  # noqa: E402
+    LOOK_AWAY_Q_RAD,
+    compare_with_truth,
+    handle_click,
+)
+from screwgraph.trials.open_trial import TrialConfig, run_trial  # noqa: E402
 from screwgraph.world.camera import SimCamera  # noqa: E402
 from screwgraph.world.scene import DEFAULT_SCENE, build_scene  # noqa: E402
 from screwgraph.world.sim_world import SimWorld  # noqa: E402

@@ -117,10 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_estimate(args) -> int:
-    from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation
-    from screwgraph.example_data import example_path
+    from screwgraph.estimation.batch_estimator import (
+        EstimatorConfig,
+        estimate_articulation,
+    )
     from screwgraph.estimation.initial_guess import project_thetas
     from screwgraph.estimation.measurement_selection import MeasurementSelector
+    from screwgraph.example_data import example_path
     from screwgraph.noise_profile import MeasurementNoise
     from screwgraph.screw import transform_twist
     from screwgraph.trajectory_io import read_trajectory

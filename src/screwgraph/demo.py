@@ -276,7 +276,11 @@ def _draw_flow(ax, frame, vision) -> None:
 def _draw_axis(ax, frame, vision) -> None:
     """The prior's hinge line across the part (dashed), or its slide direction from the click (an arrow)."""
     from screwgraph.perception.point_cloud import project_points_world
-    from screwgraph.screw import JointType, closest_point_on_axis, screw_parameters_from_twist
+    from screwgraph.screw import (
+        JointType,
+        closest_point_on_axis,
+        screw_parameters_from_twist,
+    )
 
     params = screw_parameters_from_twist(vision.fit.twist_world)
     points = vision.points_world

@@ -20,8 +20,11 @@ import numpy as np
 
 from screwgraph.errors import InputError
 from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.online_estimator import (
+    OnlineArticulationEstimator,
+    OnlineConfig,
+)
 from screwgraph.noise_profile import NOISE_PROFILES
-from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
 from screwgraph.synthetic import noisy_pose, sample_door
 
 WINDOW = 20

@@ -44,13 +44,13 @@ def bench_vision(repeats: int = 20, n_subsets: int | None = None) -> dict:
     """Per-front timings (see the module docstring); call after :func:`~screwgraph.benchmarks.bench_sim.pin_to_one_core`."""
     import torch
 
-    from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD
-    from screwgraph.perception.affordance_prior import METHODS, prior_from_flow
     from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
-    from screwgraph.perception.flow_network import load_flow_network
     from screwgraph.flow_training.ground_truth_flow import front_mask
+    from screwgraph.perception.affordance_prior import METHODS, prior_from_flow
+    from screwgraph.perception.flow_network import load_flow_network
     from screwgraph.perception.point_cloud import project_points_world
     from screwgraph.perception.vision_prior import vision_prior
+    from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD
     from screwgraph.world.scene import DEFAULT_SCENE
     from screwgraph.world.sim_world import SimWorld
 

@@ -29,7 +29,12 @@ import numpy as np
 
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, GRASP_SITE, HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.robots.iiwa14 import (
+    ARM_JOINT_NAMES,
+    GRASP_SITE,
+    HOME_Q_RAD,
+    JOINT_LIMITS,
+)
 
 QP_SOLVER = "daqp"
 

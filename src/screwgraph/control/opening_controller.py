@@ -53,9 +53,17 @@ import numpy as np
 from screwgraph.control.differential_ik import DifferentialIK, pose_error
 from screwgraph.control.estimate_supervisor import EstimateSupervisor
 from screwgraph.control.exploration import Exploration
-from screwgraph.control.grasp_motions import (GraspSequence, follow_measured_rotation, grasp_candidates,
-                                              offset_along_approach)
-from screwgraph.control.opening_config import APPROACH_STIFFNESS_NM_RAD, OPENING_STIFFNESS_NM_RAD, OpeningConfig
+from screwgraph.control.grasp_motions import (
+    GraspSequence,
+    follow_measured_rotation,
+    grasp_candidates,
+    offset_along_approach,
+)
+from screwgraph.control.opening_config import (
+    APPROACH_STIFFNESS_NM_RAD,
+    OPENING_STIFFNESS_NM_RAD,
+    OpeningConfig,
+)
 from screwgraph.control.opening_schedule import (
     OpeningSchedule,
     hinge_lever_m,

@@ -29,9 +29,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
-from screwgraph.screw import JointType, closest_point_on_axis, point_velocity, screw_parameters_from_twist, twist_from_joint
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.screw import (
+    JointType,
+    closest_point_on_axis,
+    point_velocity,
+    screw_parameters_from_twist,
+    twist_from_joint,
+)
 
 #: The sources :func:`make_prior` draws (from the truth, or none).
 PRIOR_KINDS = ("none", "truth", "wrong", "noisy")

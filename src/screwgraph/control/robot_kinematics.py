@@ -19,7 +19,12 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRASP_SITE, iiwa_spec
+from screwgraph.robots.iiwa14 import (
+    ARM_JOINT_NAMES,
+    FINGER_JOINT_NAMES,
+    GRASP_SITE,
+    iiwa_spec,
+)
 
 
 def arm_kinematics_model() -> mujoco.MjModel:

@@ -7,7 +7,11 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph.screw import JointType, closest_point_on_axis, screw_parameters_from_twist
+from screwgraph.screw import (
+    JointType,
+    closest_point_on_axis,
+    screw_parameters_from_twist,
+)
 
 
 @dataclass(frozen=True)

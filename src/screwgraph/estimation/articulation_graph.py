@@ -28,7 +28,6 @@ estimate is, to within that ratio, the maximum-likelihood screw motion through t
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass
 
 import gtsam
@@ -37,8 +36,15 @@ from gtsam.symbol_shorthand import A, B, T, X
 
 from screwgraph.estimation.factors.articulation_factor import articulation_factor
 from screwgraph.estimation.factors.gauge_factor import screw_gauge_factor
-from screwgraph.estimation.joint_parameters import joint_frame_gauge_factor, joint_parameter_value
-from screwgraph.estimation.factors.kinematic_factor import kinematic_noise, pose_measurement_factor, position_measurement_factor
+from screwgraph.estimation.factors.kinematic_factor import (
+    kinematic_noise,
+    pose_measurement_factor,
+    position_measurement_factor,
+)
+from screwgraph.estimation.joint_parameters import (
+    joint_frame_gauge_factor,
+    joint_parameter_value,
+)
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.trajectory import Trajectory
 

@@ -18,22 +18,37 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph.estimation import articulation_graph as ag
-from screwgraph.estimation.articulation_estimate import ArticulationEstimate, estimate_from_twist
-from screwgraph.estimation.factors.affordance_factor import TwistPrior, prior_in_reference_frame
-from screwgraph.estimation.joint_parameters import insert_joint_parameter, read_twist, twist_and_jacobian, twist_prior_factor
 from screwgraph.errors import EstimationError, InputError
+from screwgraph.estimation import articulation_graph as ag
+from screwgraph.estimation.articulation_estimate import (
+    ArticulationEstimate,
+    estimate_from_twist,
+)
+from screwgraph.estimation.factors.affordance_factor import (
+    TwistPrior,
+    prior_in_reference_frame,
+)
 from screwgraph.estimation.initial_guess import (
     candidate_twists_world,
     cast_to_model,
     project_thetas,
     reference_pose_guess,
 )
-from screwgraph.estimation.model_selection import select_by_bic, select_by_evidence, select_by_paper_rule
+from screwgraph.estimation.joint_parameters import (
+    insert_joint_parameter,
+    read_twist,
+    twist_and_jacobian,
+    twist_prior_factor,
+)
+from screwgraph.estimation.model_selection import (
+    select_by_bic,
+    select_by_evidence,
+    select_by_paper_rule,
+)
+from screwgraph.estimation.type_evidence import TypeEvidenceConfig
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, transform_twist
 from screwgraph.trajectory import Trajectory
-from screwgraph.estimation.type_evidence import TypeEvidenceConfig
 
 TYPE_RULES = ("evidence", "bic", "paper")
 

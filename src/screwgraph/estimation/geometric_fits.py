@@ -13,7 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.circle_refinement import circle_cost_after_step, refine_circle
+from screwgraph.estimation.circle_refinement import (
+    circle_cost_after_step,
+    refine_circle,
+)
 
 #: Circle radii are clamped to this times the points' RMS spread (collinear or nearly so data).
 _MAX_RADIUS_RATIO = 1e6

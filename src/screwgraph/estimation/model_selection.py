@@ -20,8 +20,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from screwgraph.noise_profile import MeasurementNoise
-from screwgraph.screw import JointType, paper_joint_type
 from screwgraph.estimation.type_evidence import (
     TypeEvidenceConfig,
     curvature_sigma,
@@ -31,6 +29,8 @@ from screwgraph.estimation.type_evidence import (
     prefer_revolute,
     revolute_probability,
 )
+from screwgraph.noise_profile import MeasurementNoise
+from screwgraph.screw import JointType, paper_joint_type
 
 
 def type_probabilities(bics: Mapping[str, float], prior: Mapping[str, float] | None = None) -> dict[str, float]:

@@ -30,10 +30,9 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph.estimation import articulation_graph as ag
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
-from screwgraph.estimation.articulation_estimate import ArticulationEstimate
 from screwgraph.errors import InputError
+from screwgraph.estimation import articulation_graph as ag
+from screwgraph.estimation.articulation_estimate import ArticulationEstimate
 from screwgraph.estimation.batch_estimator import (
     EstimatorConfig,
     ModelFit,
@@ -42,7 +41,12 @@ from screwgraph.estimation.batch_estimator import (
     fit_rigid,
     model_fit_from_values,
 )
-from screwgraph.estimation.initial_guess import MIN_LEVER_M, candidate_twists_world, project_thetas
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.estimation.initial_guess import (
+    MIN_LEVER_M,
+    candidate_twists_world,
+    project_thetas,
+)
 from screwgraph.estimation.joint_parameters import read_twist
 from screwgraph.estimation.measurement_selection import MeasurementSelector
 from screwgraph.trajectory import Trajectory

@@ -12,7 +12,13 @@ from __future__ import annotations
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.geometric_fits import CircleFit, LineFit, fit_circle, fit_line, validated_positions
+from screwgraph.estimation.geometric_fits import (
+    CircleFit,
+    LineFit,
+    fit_circle,
+    fit_line,
+    validated_positions,
+)
 from screwgraph.estimation.two_pose_shortcut import (
     ClosedFormEstimate,
     prismatic_estimate_along,

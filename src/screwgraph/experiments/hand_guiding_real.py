@@ -13,15 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from screwgraph.estimation.geometric_fits import fit_circle, fit_line
 from screwgraph.errors import InputError
-from screwgraph.experiments.hand_guiding import (
-    N_STUDY,
-    REFERENCE_RADIUS_M,
-    WINDOWS_DEG,
-    _aggregate,
-    run_methods,
-)
+from screwgraph.estimation.geometric_fits import fit_circle, fit_line
+from screwgraph.experiments import hand_guiding_scoring as scoring
 from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType
 from screwgraph.synthetic import JointTruth
@@ -35,24 +29,24 @@ def default_real_dir() -> Path:
     return Path(__file__).resolve().parents[4] / "shared" / "data" / "real"
 
 
-def _groups(root: Path) -> dict[str, list[tuple[Path, str]]]:
-    groups: dict[str, list[tuple[Path, str]]] = {}
+def _groups(root: Path) -> dict[str, list[tuple[Path, JointType]]]:
+    groups: dict[str, list[tuple[Path, JointType]]] = {}
     for path in sorted((root / "kitchen-dev").glob("*.log")):
-        kind = "prismatic" if path.stem in KITCHEN_PRISMATIC else "revolute"
-        groups.setdefault(f"kitchen {'drawer' if kind == 'prismatic' else 'door'} (6-D)", []).append((path, kind))
+        kind = JointType.PRISMATIC if path.stem in KITCHEN_PRISMATIC else JointType.REVOLUTE
+        groups.setdefault(f"kitchen {'drawer' if kind == JointType.PRISMATIC else 'door'} (6-D)", []).append((path, kind))
     for folder in sorted((root / "mechanisms_iros_2010").glob("*")):
-        kind = "prismatic" if folder.name == "drawer" else "revolute"
+        kind = JointType.PRISMATIC if folder.name == "drawer" else JointType.REVOLUTE
         for path in sorted(folder.glob("*.log")):
             groups.setdefault(f"IROS {folder.name} (3-D)", []).append((path, kind))
     return groups
 
 
-def pseudo_truth(trajectory, kind: str):
+def pseudo_truth(trajectory, kind: JointType):
     """Opening segment, its pseudo-ground-truth motion, its configuration of each sample, noise."""
     pts = trajectory.positions_world
     far = int(np.argmax(np.linalg.norm(pts - pts[0], axis=1)))
     segment = trajectory.subset(np.arange(far + 1))
-    if kind == "revolute":
+    if kind == JointType.REVOLUTE:
         fit = fit_circle(segment.positions_world)
         xi = np.r_[fit.normal, -np.cross(fit.normal, fit.centre)]
         configs, residuals = np.asarray(fit.angles), fit.residuals
@@ -63,13 +57,13 @@ def pseudo_truth(trajectory, kind: str):
         xi = np.r_[np.zeros(3), fit.direction]
         configs, residuals = (segment.positions_world - segment.positions_world[0]) @ fit.direction, fit.residuals
     import gtsam
-    truth = JointTruth(JointType(kind), xi, gtsam.Pose3(gtsam.Rot3(), segment.positions_world[0]))
+    truth = JointTruth(kind, xi, gtsam.Pose3(gtsam.Rot3(), segment.positions_world[0]))
     sigma_p = max(float(np.sqrt(np.mean(np.asarray(residuals) ** 2))), 5e-4)
     return segment, truth, configs, MeasurementNoise(sigma_p, REAL_ROTATION_SIGMA_RAD)
 
 
-def _window_indices(configs: np.ndarray, kind: str, window_deg: float) -> np.ndarray:
-    span = np.deg2rad(window_deg) * (1.0 if kind == "revolute" else REFERENCE_RADIUS_M)
+def _window_indices(configs: np.ndarray, kind: JointType, window_deg: float) -> np.ndarray:
+    span = np.deg2rad(window_deg) * (1.0 if kind == JointType.REVOLUTE else scoring.REFERENCE_RADIUS_M)
     return np.flatnonzero(configs <= span + 1e-12)
 
 
@@ -87,27 +81,27 @@ def real_study(real_dir=None, progress=None) -> dict:
         return {"skipped": f"real-data folder {root} absent"}
     results = {}
     for group, files in _groups(root).items():
-        windows = {str(w): [] for w in WINDOWS_DEG}
-        ns = {str(n): [] for n in N_STUDY}
+        windows = {str(w): [] for w in scoring.WINDOWS_DEG}
+        ns = {str(n): [] for n in scoring.N_STUDY}
         info = []
         for path, kind in files:
             trajectory = read_trajectory(path)
             segment, truth, configs, noise = pseudo_truth(trajectory, kind)
             theta_max = float(configs.max())
             info.append({"file": path.name, "range": theta_max, "sigma_position_m": noise.sigma_position_m})
-            for w in WINDOWS_DEG:
+            for w in scoring.WINDOWS_DEG:
                 idx = _window_indices(configs, kind, w)
                 if idx.size >= 3:
-                    windows[str(w)].append(run_methods(segment.subset(idx), noise, truth, theta_max))
-            for n in N_STUDY:
+                    windows[str(w)].append(scoring.run_methods(segment.subset(idx), noise, truth, theta_max))
+            for n in scoring.N_STUDY:
                 idx = _evenly_spaced_indices(configs, n)
                 if idx.size >= 2:
-                    ns[str(n)].append(run_methods(segment.subset(idx), noise, truth, theta_max))
+                    ns[str(n)].append(scoring.run_methods(segment.subset(idx), noise, truth, theta_max))
             if progress:
                 progress(f"real {group} {path.name}")
         results[group] = {
             "files": info,
-            "window": {w: (_aggregate(s, files[0][1]) if s else None) for w, s in windows.items()},
-            "n": {n: (_aggregate(s, files[0][1]) if s else None) for n, s in ns.items()},
+            "window": {w: (scoring.aggregate_scores(s, files[0][1]) if s else None) for w, s in windows.items()},
+            "n": {n: (scoring.aggregate_scores(s, files[0][1]) if s else None) for n, s in ns.items()},
         }
     return results

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from screwgraph.experiments.hand_guiding import METHODS
+from screwgraph.experiments.hand_guiding_scoring import METHODS
 
 N_ROWS_SHOWN = ("2", "3", "4", "5", "10", "20")
 

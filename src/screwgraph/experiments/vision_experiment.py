@@ -46,11 +46,26 @@ import numpy as np
 
 from screwgraph.errors import InputError
 from screwgraph.experiments.vision_metrics import flow_score, score_prior
-from screwgraph.experiments.vision_report import (TARGET_MEDIAN_AXIS_DEG, TARGET_TYPE_ACCURACY, markdown,
-                                                  plot)
-from screwgraph.experiments.vision_tables import (GROUPS, LOOK_ALIKES, better_method, look_alike_table, summarise,
-                                                  summary_tables)
-from screwgraph.experiments.vision_views import ViewConfig, VisionView, generate_views, joint_visible
+from screwgraph.experiments.vision_report import (
+    TARGET_MEDIAN_AXIS_DEG,
+    TARGET_TYPE_ACCURACY,
+    markdown,
+    plot,
+)
+from screwgraph.experiments.vision_tables import (
+    GROUPS,
+    LOOK_ALIKES,
+    better_method,
+    look_alike_table,
+    summarise,
+    summary_tables,
+)
+from screwgraph.experiments.vision_views import (
+    ViewConfig,
+    VisionView,
+    generate_views,
+    joint_visible,
+)
 from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
 __all__ = ["GROUPS", "LOOK_ALIKES", "MASKS", "TARGET_MEDIAN_AXIS_DEG", "TARGET_TYPE_ACCURACY",
@@ -103,7 +118,10 @@ def view_group(view: VisionView, config: VisionExperimentConfig) -> str:
 def true_flow_of_points(view: VisionView, points_cam: np.ndarray) -> np.ndarray:
     """Normalised true flow (camera frame) of network points: the front's articulation flow on the
     points whose pixel shows the front (normalised over those), 0 on the others (what a leaky mask adds)."""
-    from screwgraph.flow_training.flow_dataset import articulation_flow, normalise_flow
+    from screwgraph.perception.articulation_flow import (
+        articulation_flow,
+        normalise_flow,
+    )
     from screwgraph.perception.point_cloud import pixels_from_points_cam
 
     frame = view.frame
@@ -127,10 +145,10 @@ def true_flow_of_points(view: VisionView, points_cam: np.ndarray) -> np.ndarray:
 
 def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> dict:
     """The record of one view: its setting, the mask's IoU, the flow scores and each method's scores."""
+    from screwgraph.perception import PerceptionError
     from screwgraph.perception.affordance_prior import METHODS, prior_from_flow
     from screwgraph.perception.point_cloud import transform_points
     from screwgraph.perception.vision_prior import vision_prior
-    from screwgraph.perception import PerceptionError
     from screwgraph.screw import JointType
 
     state = view.joint_state
@@ -166,8 +184,8 @@ def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> 
 
 def run_vision_experiment(config: VisionExperimentConfig, progress=None, network=None) -> dict:
     """Render the views, run the pipeline on each and summarise (see the module docstring)."""
-    from screwgraph.perception.affordance_prior import METHODS
     from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
+    from screwgraph.perception.affordance_prior import METHODS
     from screwgraph.perception.flow_network import load_flow_network
 
     prefer_single_thread_rendering()

@@ -2,7 +2,7 @@
 
 Flow (FlowBot3D's metrics, as :func:`~screwgraph.flow_training.train_flow.flow_metrics` computes them): on
 the *moving* points, those whose true normalised flow is at least
-:data:`~screwgraph.flow_training.flow_dataset.MOVING_FLOW_MIN` long, the cosine similarity between predicted
+:data:`~screwgraph.perception.articulation_flow.MOVING_FLOW_MIN` long, the cosine similarity between predicted
 and true flow (averaged per view, then over views) and the root mean squared flow-vector error (pooled
 over all moving points of all views; flow is normalised so that the fastest point of the part has
 length 1).
@@ -34,7 +34,7 @@ import numpy as np
 
 from screwgraph.errors import InputError
 from screwgraph.metrics import axis_angle_error
-from screwgraph.flow_training.flow_dataset import MOVING_FLOW_MIN
+from screwgraph.perception.articulation_flow import MOVING_FLOW_MIN
 
 #: ``joint_right`` needs the axis within this angle (deg).
 MAX_AXIS_ERROR_DEG = 20.0

@@ -14,7 +14,11 @@ import math
 
 import numpy as np
 
-from screwgraph.experiments.vision_metrics import balanced_accuracy, pooled_rmse, wilson_interval
+from screwgraph.experiments.vision_metrics import (
+    balanced_accuracy,
+    pooled_rmse,
+    wilson_interval,
+)
 from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
 GROUPS = ("visible", "ajar", "closed")

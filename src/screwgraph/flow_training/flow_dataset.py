@@ -22,7 +22,7 @@ ring about 5 cm wide around the mask (the carcass, the frame, a neighbouring fro
 the carcass front, beside or over its neighbour) differs from an open hinged door (a panel at an angle
 to it), which the front's own points alone do not show. The part's points come first in each sample.
 
-Network input is normalised by :func:`normalise_points`: centred on the mean and divided by the largest
+Network input is normalised by :func:`~screwgraph.perception.articulation_flow.normalise_points`: centred on the mean and divided by the largest
 distance from it. The camera frame's orientation is kept, because the flow is predicted in that frame
 (the paper's change to FlowBot3D, which predicted it in a world frame).
 
@@ -50,15 +50,17 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
+from screwgraph.perception.articulation_flow import (
+    CONTEXT_RING_M,
+    articulation_flow,
+    normalise_flow,
+)
 
 #: Front kinds in a fixed order; a sample's ``kind`` is an index into it (same as the world's FRONT_KINDS).
 KIND_NAMES = ("left", "right", "top", "bottom", "drawer", "slider")
 #: A mask that keeps only the front face (``p_mask_face_only``) drops the target's pixels farther than
 #: this behind the face: the panel's edges (18 mm deep) and a drawer's box, not the face itself.
 FACE_BEHIND_M = 0.006
-#: A point moves when its normalised ground-truth flow is at least this long; points on (or very near) a
-#: hinge line have no meaningful flow direction and are left out of the direction metrics.
-MOVING_FLOW_MIN = 0.1
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ class FlowDatasetConfig:
     context_fraction: float = 0.25
     """fraction of the points taken from a ring of pixels around the mask (carcass, frame, neighbouring
     fronts), marked as context (``is_part`` False) and with flow 0"""
-    context_ring_m: float = 0.05
+    context_ring_m: float = CONTEXT_RING_M
     """width of that ring (see :func:`~screwgraph.perception.point_cloud.context_ring`)"""
     p_mask_leak: float = 0.4
     """probability that the mask also covers a closed neighbouring front touching the target, when the
@@ -137,46 +139,6 @@ class FlowSample:
     @property
     def revolute(self) -> bool:
         return bool(np.all(np.isfinite(self.axis_point_cam)))
-
-
-def normalise_points(points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(points_norm, centre_cam, scale_m)`` with ``points_norm = (points_cam - centre_cam) / scale_m``.
-
-    The centre is the mean point and the scale the largest distance from it, so the normalised cloud fits
-    the unit ball; orientation is kept. Raises ``InputError`` for fewer than 2 points, non-finite values
-    or a cloud with no extent.
-    """
-    points_cam = np.asarray(points_cam, dtype=float)
-    if points_cam.ndim != 2 or points_cam.shape[1] != 3 or len(points_cam) < 2:
-        raise InputError(f"points_cam must be an (N, 3) array with N >= 2, got shape {points_cam.shape}")
-    if not np.all(np.isfinite(points_cam)):
-        raise InputError("points_cam contains NaN or infinite values")
-    centre = points_cam.mean(axis=0)
-    scale = float(np.max(np.linalg.norm(points_cam - centre, axis=1)))
-    if scale < 1e-6:
-        raise InputError("points_cam has no extent (all points coincide)")
-    return (points_cam - centre) / scale, centre, scale
-
-
-def articulation_flow(points: np.ndarray, axis_direction: np.ndarray, axis_point: np.ndarray | None) -> np.ndarray:
-    """Unnormalised flow ``omega x (p - q)`` (revolute, ``axis_point`` given) or ``d`` (prismatic) per point.
-
-    All arguments in one frame; the result is the velocity of each point per unit joint rate.
-    """
-    points = np.asarray(points, dtype=float)
-    axis_direction = np.asarray(axis_direction, dtype=float)
-    if axis_point is None:
-        return np.broadcast_to(axis_direction, points.shape).copy()
-    return np.cross(axis_direction, points - np.asarray(axis_point, dtype=float))
-
-
-def normalise_flow(flow: np.ndarray) -> tuple[np.ndarray, float]:
-    """``(flow / max_norm, max_norm)``: FlowBot3D's normalisation, the largest flow on the part becomes 1."""
-    flow = np.asarray(flow, dtype=float)
-    max_norm = float(np.max(np.linalg.norm(flow, axis=1))) if len(flow) else 0.0
-    if max_norm < 1e-9:
-        raise InputError("the part does not move (all flow vectors are zero)")
-    return flow / max_norm, max_norm
 
 
 # --------------------------------------------------------------------------------------------- rendering
@@ -231,7 +193,11 @@ class FrontViewRenderer:
         import mujoco
 
         from screwgraph.world.camera import CAMERA_NAME
-        from screwgraph.world.scene import CameraPlacement, SceneDescription, build_scene
+        from screwgraph.world.scene import (
+            CameraPlacement,
+            SceneDescription,
+            build_scene,
+        )
 
         self.cabinet = cabinet
         desc = SceneDescription(cabinets=(cabinet,),

@@ -20,7 +20,10 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.flow_training import flow_dataset
+from screwgraph.perception.articulation_flow import articulation_flow
+from screwgraph.perception.articulation_flow import (
+    normalise_flow as normalise_flow_with_scale,
+)
 from screwgraph.perception.point_cloud import masked_cloud
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.screw import JointType
@@ -29,7 +32,7 @@ from screwgraph.world.cabinet import front_joint_truth
 
 def normalise_flow(flow: np.ndarray) -> np.ndarray:
     """Scale ``(N, 3)`` flow so that its longest vector has length 1 (Flowbot3D's normalisation)."""
-    return flow_dataset.normalise_flow(flow)[0]
+    return normalise_flow_with_scale(flow)[0]
 
 
 def articulation_flow_world(model: mujoco.MjModel, data: mujoco.MjData, front_name: str,
@@ -38,7 +41,7 @@ def articulation_flow_world(model: mujoco.MjModel, data: mujoco.MjData, front_na
     truth = front_joint_truth(model, data, front_name)
     p = np.atleast_2d(np.asarray(points_world, dtype=float))
     axis_point = None if truth.joint_type is JointType.PRISMATIC else truth.axis_point_world
-    return normalise_flow(flow_dataset.articulation_flow(p, truth.axis_direction_world, axis_point))
+    return normalise_flow(articulation_flow(p, truth.axis_direction_world, axis_point))
 
 
 def flow_by_moving_the_joint(model: mujoco.MjModel, data: mujoco.MjData, front_name: str,

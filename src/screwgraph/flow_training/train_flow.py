@@ -30,11 +30,23 @@ import numpy as np
 import torch
 
 from screwgraph.errors import InputError
-from screwgraph.flow_training.flow_dataset import (KIND_NAMES, MOVING_FLOW_MIN, FlowDatasetConfig, generate_dataset_files,
-                                                generate_samples, load_dataset, normalise_points,
-                                                prefer_single_thread_rendering, stack_samples)
-from screwgraph.perception.flow_network import (FlowNetwork, flow_loss, parameter_count, point_geometry,
-                                                save_flow_network)
+from screwgraph.flow_training.flow_dataset import (
+    KIND_NAMES,
+    FlowDatasetConfig,
+    generate_dataset_files,
+    generate_samples,
+    load_dataset,
+    prefer_single_thread_rendering,
+    stack_samples,
+)
+from screwgraph.flow_training.flow_loss import flow_loss
+from screwgraph.perception.articulation_flow import MOVING_FLOW_MIN, normalise_points
+from screwgraph.perception.flow_network import (
+    FlowNetwork,
+    parameter_count,
+    save_flow_network,
+)
+from screwgraph.perception.pointnet_layers import point_geometry
 
 VAL_SEED_OFFSET = 10_000
 UNSEEN_SEED_OFFSET = 20_000

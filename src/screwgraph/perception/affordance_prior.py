@@ -51,8 +51,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.point_cloud import fit_plane
 from screwgraph.screw import JointType, skew

@@ -9,7 +9,7 @@ Usage:
 Given the points of one masked part in the camera frame, :class:`FlowNetwork` predicts each point's
 articulation flow in the same frame: the direction in which the point moves when the part starts to
 open, scaled so that the fastest point of the part has flow 1 (FlowBot3D's normalised flow; see
-:mod:`~screwgraph.flow_training.flow_dataset` for the ground truth). The paper predicts the flow in the
+:mod:`~screwgraph.perception.articulation_flow` for its definition). The paper predicts the flow in the
 camera frame rather than a world frame so that it works for objects in any pose.
 
 Architecture: a compact PointNet++ (Qi et al. 2017), the backbone FlowBot3D uses, shrunk to 133 k
@@ -26,164 +26,37 @@ parameters so that it trains in minutes on a CPU:
 * a per-point linear head (64 -> 3).
 
 Input points are normalised first (centred, scaled into the unit ball; orientation kept): see
-:func:`~screwgraph.flow_training.flow_dataset.normalise_points`. The flow is scale- and translation-free,
+:func:`~screwgraph.perception.articulation_flow.normalise_points`. The flow is scale- and translation-free,
 so the network's output needs no un-normalising. Loss (FlowBot3D): the mean squared error of the
 normalised flow, plus ``cosine_weight`` times the mean ``1 - cos`` between predicted and true flow on
-the moving points.
+the moving points (:func:`~screwgraph.flow_training.flow_loss.flow_loss`, on the training side).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
 from screwgraph.errors import InputError
-from screwgraph.flow_training.flow_dataset import MOVING_FLOW_MIN, normalise_points
+from screwgraph.perception.articulation_flow import normalise_points
+from screwgraph.perception.pointnet_layers import (
+    FeaturePropagation,
+    PointGeometry,
+    SetAbstraction,
+    interpolate_features,
+    inverse_distance_weights,
+    nearest_points,
+    point_geometry,
+    shared_mlp,
+)
 
 #: The committed weights.
 DEFAULT_WEIGHTS_PATH = Path(__file__).resolve().parent.parent / "data" / "flow_network.pt"
 #: Points the network is run on; larger clouds are subsampled and the flow interpolated back.
 NETWORK_POINTS = 512
-
-
-def _mlp(widths: list[int], dims: int) -> nn.Sequential:
-    """Shared MLP of 1x1 convolutions with batch norm and ReLU (``dims`` = 1 for (B, C, N), 2 for (B, C, M, K))."""
-    conv, norm = (nn.Conv1d, nn.BatchNorm1d) if dims == 1 else (nn.Conv2d, nn.BatchNorm2d)
-    layers: list[nn.Module] = []
-    for c_in, c_out in zip(widths[:-1], widths[1:]):
-        layers += [conv(c_in, c_out, 1, bias=False), norm(c_out), nn.ReLU(inplace=True)]
-    return nn.Sequential(*layers)
-
-
-def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
-    """Indices (B, m) of ``m`` points of ``xyz`` (B, N, 3) spread by farthest point sampling.
-
-    Starts from the point farthest from the centroid, so the result is deterministic. The loop runs in
-    numpy on CPU tensors (the same float32 arithmetic as torch, the same indices; each of its ``m`` steps
-    costs a third of torch's per-call overhead, which made sampling 40 % of a 512-point forward pass).
-    """
-    b, n, _ = xyz.shape
-    if m >= n:
-        return torch.arange(n, device=xyz.device).expand(b, n)
-    if xyz.device.type != "cpu" or xyz.requires_grad:
-        return _farthest_point_sampling_torch(xyz, m)
-    points = xyz.numpy()
-    x, y, z = (np.ascontiguousarray(points[..., k]) for k in range(3))
-    idx = np.empty((b, m), dtype=np.int64)
-    batch = np.arange(b)
-    dist = np.full((b, n), np.inf, dtype=points.dtype)
-    farthest = ((points - points.mean(axis=1, keepdims=True)) ** 2).sum(-1).argmax(-1)
-    for i in range(m):
-        idx[:, i] = farthest
-        dx, dy, dz = (c - c[batch, farthest][:, None] for c in (x, y, z))
-        np.minimum(dist, dx * dx + dy * dy + dz * dz, out=dist)  # summed in torch's order: (x + y) + z
-        farthest = dist.argmax(-1)
-    return torch.from_numpy(idx)
-
-
-def _farthest_point_sampling_torch(xyz: torch.Tensor, m: int) -> torch.Tensor:
-    b, n, _ = xyz.shape
-    idx = torch.empty(b, m, dtype=torch.long, device=xyz.device)
-    batch = torch.arange(b, device=xyz.device)
-    dist = torch.full((b, n), float("inf"), device=xyz.device)
-    farthest = ((xyz - xyz.mean(dim=1, keepdim=True)) ** 2).sum(-1).argmax(-1)
-    for i in range(m):
-        idx[:, i] = farthest
-        dist = torch.minimum(dist, ((xyz - xyz[batch, farthest][:, None]) ** 2).sum(-1))
-        farthest = dist.argmax(-1)
-    return idx
-
-
-def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """``x`` (B, N, C) at ``idx`` (B, ...) -> (B, ..., C), as one flat index_select (faster than gather)."""
-    b, n, c = x.shape
-    offset = (torch.arange(b, device=x.device) * n).view(b, *([1] * (idx.dim() - 1)))
-    return x.reshape(b * n, c).index_select(0, (idx + offset).reshape(-1)).reshape(*idx.shape, c)
-
-
-def _nearest(query: torch.Tensor, points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Distances and indices (B, Q, k) of the ``k`` nearest of ``points`` (B, N, 3) to each query (B, Q, 3)."""
-    return torch.cdist(query, points).topk(min(k, points.shape[1]), dim=-1, largest=False)
-
-
-def _interpolate(features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """Weighted sum over the last axis of ``idx``/``weight`` (B, Q, 3) of ``features`` (B, N, C) -> (B, Q, C)."""
-    out = weight[..., 0:1] * _gather(features, idx[..., 0])
-    for j in range(1, idx.shape[-1]):
-        out = out + weight[..., j:j + 1] * _gather(features, idx[..., j])
-    return out
-
-
-def _interpolation_weights(dist: torch.Tensor) -> torch.Tensor:
-    weights = 1.0 / (dist + 1e-8)
-    return weights / weights.sum(-1, keepdim=True)
-
-
-class PointGeometry(NamedTuple):
-    """Everything about a batch of clouds that does not depend on the weights: sampled centres, their
-    neighbourhoods and the interpolation back to finer levels. It is invariant under rotations and
-    reflections of the input, so training can compute it once per sample (see :func:`point_geometry`)."""
-
-    centres1: torch.Tensor  # (B, M1) indices of SA1's centres among the points
-    knn1: torch.Tensor  # (B, M1, K) their neighbours among the points
-    centres2: torch.Tensor  # (B, M2) indices of SA2's centres among SA1's centres
-    knn2: torch.Tensor  # (B, M2, K) their neighbours among SA1's centres
-    up1_idx: torch.Tensor  # (B, M1, 3) the 3 nearest SA2 centres of each SA1 centre
-    up1_weight: torch.Tensor  # (B, M1, 3) inverse-distance weights
-    up0_idx: torch.Tensor  # (B, N, 3) the 3 nearest SA1 centres of each point
-    up0_weight: torch.Tensor  # (B, N, 3)
-
-    def select(self, rows) -> "PointGeometry":
-        return PointGeometry(*(t[rows] for t in self))
-
-
-@torch.no_grad()
-def point_geometry(points_norm: torch.Tensor, m1: int = 128, m2: int = 32, k: int = 16) -> PointGeometry:
-    """Farthest-point centres, kNN groups and 3-NN interpolation of normalised clouds (B, N, 3)."""
-    centres1 = farthest_point_sampling(points_norm, m1)
-    xyz1 = _gather(points_norm, centres1)
-    knn1 = _nearest(xyz1, points_norm, k)[1]
-    centres2 = farthest_point_sampling(xyz1, m2)
-    xyz2 = _gather(xyz1, centres2)
-    knn2 = _nearest(xyz2, xyz1, k)[1]
-    d1, up1 = _nearest(xyz1, xyz2, 3)
-    d0, up0 = _nearest(points_norm, xyz1, 3)
-    return PointGeometry(centres1, knn1, centres2, knn2, up1, _interpolation_weights(d1), up0,
-                         _interpolation_weights(d0))
-
-
-class SetAbstraction(nn.Module):
-    """PointNet++ set abstraction with kNN grouping: a shared MLP on each neighbour's offset from its
-    centre (and its features), max-pooled over the neighbours."""
-
-    def __init__(self, widths: list[int]):
-        super().__init__()
-        self.mlp = _mlp(widths, dims=2)
-
-    def forward(self, xyz, features, centres_idx, knn_idx):
-        centres = _gather(xyz, centres_idx)  # (B, M, 3)
-        grouped = _gather(xyz, knn_idx) - centres[:, :, None]  # (B, M, K, 3)
-        if features is not None:
-            grouped = torch.cat([grouped, _gather(features, knn_idx)], dim=-1)
-        pooled = self.mlp(grouped.permute(0, 3, 1, 2)).max(dim=-1).values  # (B, C, M)
-        return centres, pooled.transpose(1, 2)
-
-
-class FeaturePropagation(nn.Module):
-    """PointNet++ feature propagation: coarse features interpolated to the fine points from their 3
-    nearest coarse points, concatenated with the fine points' own features, then a shared MLP."""
-
-    def __init__(self, widths: list[int]):
-        super().__init__()
-        self.mlp = _mlp(widths, dims=1)
-
-    def forward(self, features_coarse, features_fine, idx, weight):
-        interpolated = _interpolate(features_coarse, idx, weight)
-        return self.mlp(torch.cat([interpolated, features_fine], dim=-1).transpose(1, 2)).transpose(1, 2)
 
 
 class FlowNetwork(nn.Module):
@@ -204,8 +77,8 @@ class FlowNetwork(nn.Module):
         extra = 1 if part_indicator else 0
         self.sa1 = SetAbstraction([3 + extra, 32, 32, 64])
         self.sa2 = SetAbstraction([3 + 64, 64, 64, 128])
-        self.global_mlp = _mlp([3 + 128, 128, 192], dims=1)
-        self.fuse_global = _mlp([192 + 128, 128], dims=1)
+        self.global_mlp = shared_mlp([3 + 128, 128, 192], dims=1)
+        self.fuse_global = shared_mlp([192 + 128, 128], dims=1)
         self.fp1 = FeaturePropagation([128 + 64, 96])
         self.fp0 = FeaturePropagation([96 + 3 + extra, 64, 64])
         self.head = nn.Conv1d(64, 3, 1)
@@ -250,8 +123,8 @@ class FlowNetwork(nn.Module):
             flow_sub = self(sub)
             if len(subset) < len(points_norm):
                 full = torch.as_tensor(points_norm, dtype=torch.float32)[None]
-                dist, idx = _nearest(full, sub, 3)
-                flow_sub = _interpolate(flow_sub, idx, _interpolation_weights(dist))
+                dist, idx = nearest_points(full, sub, 3)
+                flow_sub = interpolate_features(flow_sub, idx, inverse_distance_weights(dist))
         self.train(was_training)
         return flow_sub[0].numpy().astype(float)
 
@@ -295,20 +168,6 @@ class FlowNetwork(nn.Module):
 
 def parameter_count(network: nn.Module) -> int:
     return sum(p.numel() for p in network.parameters())
-
-
-def flow_loss(predicted: torch.Tensor, target: torch.Tensor, cosine_weight: float = 0.1) -> torch.Tensor:
-    """FlowBot3D's loss: mean squared error of the normalised flow (summed over x, y, z, averaged over
-    points), plus ``cosine_weight`` times the mean ``1 - cos`` on points whose true flow is at least
-    :data:`~screwgraph.flow_training.flow_dataset.MOVING_FLOW_MIN` long."""
-    mse = ((predicted - target) ** 2).sum(-1).mean()
-    if cosine_weight == 0.0:
-        return mse
-    moving = target.norm(dim=-1) >= MOVING_FLOW_MIN
-    if not moving.any():
-        return mse
-    cos = nn.functional.cosine_similarity(predicted[moving], target[moving], dim=-1, eps=1e-6)
-    return mse + cosine_weight * (1.0 - cos).mean()
 
 
 def save_flow_network(network: FlowNetwork, path: str | Path, metadata: dict | None = None) -> Path:

@@ -17,10 +17,25 @@ import numpy as np
 from scipy import ndimage
 
 from screwgraph.perception import PerceptionError
-from screwgraph.perception.plane_region import (colour_grooves, grow, hull_mask, on_plane, protrusions, refit,
-                                                refuse_floor, seed_plane, seed_window, without_specks)
-from screwgraph.perception.point_cloud import (Plane, depth_noise_m, normals_cam, organized_points_cam,
-                                              pixels_from_points_cam)
+from screwgraph.perception.plane_region import (
+    colour_grooves,
+    grow,
+    hull_mask,
+    on_plane,
+    protrusions,
+    refit,
+    refuse_floor,
+    seed_plane,
+    seed_window,
+    without_specks,
+)
+from screwgraph.perception.point_cloud import (
+    Plane,
+    depth_noise_m,
+    normals_cam,
+    organized_points_cam,
+    pixels_from_points_cam,
+)
 from screwgraph.robot_interface import RGBDFrame
 
 #: The region of interest is bounded by scanning this many image rows and as many columns ...

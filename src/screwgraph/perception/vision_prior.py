@@ -58,10 +58,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.errors import InputError
+from screwgraph.estimation.factors.affordance_factor import TwistPrior
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.affordance_prior import AffordanceFit, AffordanceFitConfig, prior_from_flow
+from screwgraph.perception.articulation_flow import CONTEXT_RING_M
 from screwgraph.perception.blas_threads import limited_blas_threads
 from screwgraph.perception.click_segmentation import GeometricSegmentationConfig, segment_click
 from screwgraph.perception.point_cloud import context_ring, masked_cloud, transform_points
@@ -232,9 +233,7 @@ def _context_cloud(frame: RGBDFrame, mask: np.ndarray, network) -> np.ndarray:
     a network without context)."""
     if not getattr(network, "context_points", 0):
         return np.zeros((0, 3))
-    from screwgraph.flow_training.flow_dataset import FlowDatasetConfig
-
-    width = float(getattr(network, "metadata", {}).get("context_ring_m", FlowDatasetConfig.context_ring_m))
+    width = float(getattr(network, "metadata", {}).get("context_ring_m", CONTEXT_RING_M))
     return masked_cloud(frame, context_ring(mask, frame.depth_m, frame.K, width)).points_cam
 
 

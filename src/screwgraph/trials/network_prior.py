@@ -38,12 +38,16 @@ import numpy as np
 
 from screwgraph.control.grasp_motions import JointMove
 from screwgraph.control.prior_source import PriorGuess
-from screwgraph.trials.trial_pictures import axis_error_deg
-from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
 from screwgraph.perception.point_cloud import project_points_world
 from screwgraph.perception.vision_prior import VisionPrior, vision_prior
 from screwgraph.robot_interface import RGBDFrame
-from screwgraph.screw import JointType, closest_point_on_axis, screw_parameters_from_twist
+from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.screw import (
+    JointType,
+    closest_point_on_axis,
+    screw_parameters_from_twist,
+)
+from screwgraph.trials.trial_pictures import axis_error_deg
 
 #: The posture the arm turns to before the camera captures: home with joint 1 at -90 deg.
 LOOK_AWAY_Q_RAD = HOME_Q_RAD.copy()

@@ -107,7 +107,10 @@ def trial_config_from_args(args):
 
 def unreachable_message(result) -> str:
     """What to say when the arm could not reach the handle: where it is, and what to change."""
-    from screwgraph.world.object_placement import PLACEMENT_HEIGHT_RANGE_M, PLACEMENT_REACH_M
+    from screwgraph.world.object_placement import (
+        PLACEMENT_HEIGHT_RANGE_M,
+        PLACEMENT_REACH_M,
+    )
 
     x, y, z = result.handle_position_world_m
     where = (f"the arm cannot reach the handle of {result.front!r} at ({x:.2f}, {y:.2f}, {z:.2f}) m "

@@ -46,12 +46,19 @@ from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.prior_source import make_prior
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.online_estimator import (
+    OnlineArticulationEstimator,
+    OnlineConfig,
+)
 from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.trials.trial_result import FAILURES, TrialResult
 from screwgraph.trials.trial_scene import trial_scene
-from screwgraph.trials.trial_scoring import (TrialScorer, estimated_opening, final_tangent_similarity,
-                                                  trial_target)
-from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
+from screwgraph.trials.trial_scoring import (
+    TrialScorer,
+    estimated_opening,
+    final_tangent_similarity,
+    trial_target,
+)
 from screwgraph.world.sim_world import SimWorld
 
 __all__ = ["FAILURES", "TrialConfig", "TrialResult", "estimated_opening", "run_trial", "trial_scene", "trial_target"]

@@ -18,10 +18,10 @@ import numpy as np
 
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.opening_schedule import measured_progress
-from screwgraph.trials.trial_config import TrialConfig
-from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.metrics import tangent_similarity
+from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.screw import JointType
+from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.world.sim_world import SimWorld
 
 

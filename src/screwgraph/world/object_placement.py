@@ -13,7 +13,13 @@ import mujoco
 import numpy as np
 
 from screwgraph.world.objects import load_object_spec
-from screwgraph.world.part_geometry import FLIP_ABOUT_X, geom_corners_world, handle_z_points_into_part, lookup_id, site_pose
+from screwgraph.world.part_geometry import (
+    FLIP_ABOUT_X,
+    geom_corners_world,
+    handle_z_points_into_part,
+    lookup_id,
+    site_pose,
+)
 from screwgraph.world.scene import ObjectPlacement
 
 #: Where :func:`place_object_in_reach` puts a handle: this far in front of the robot base, horizontally,
@@ -24,15 +30,17 @@ PLACEMENT_REACH_M = 0.75
 PLACEMENT_HEIGHT_RANGE_M = (0.55, 0.85)
 
 def place_object_in_reach(path: str, handle_site: str, name: str,
-                          T_world_base: np.ndarray = np.eye(4)) -> ObjectPlacement:
+                          T_world_base: np.ndarray | None = None) -> ObjectPlacement:
     """A placement of the object file ``path`` whose handle the arm reaches comfortably.
 
     The object is turned about z so that its handle's z axis (out of the part, horizontally) points at
     the robot base, and moved so that the handle is ``PLACEMENT_REACH_M`` straight in front of the base
     (along the base's x) at its own height above the floor, clipped to ``PLACEMENT_HEIGHT_RANGE_M``: a
     low handle lifts the object, a high one lowers it but never puts the object's lowest point below the
-    floor. A handle facing up or down keeps the object's own yaw. Raises InputError for a bad file or site.
+    floor. A handle facing up or down keeps the object's own yaw. ``T_world_base`` defaults to the identity.
+    Raises InputError for a bad file or site.
     """
+    T_world_base = np.eye(4) if T_world_base is None else T_world_base
     model = load_object_spec(path).compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)

@@ -11,11 +11,11 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from screwgraph.errors import InputError
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec, random_cabinet

@@ -30,15 +30,33 @@ import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, FINGER_JOINT_NAMES, GRIPPER_STROKE_M, HOME_Q_RAD, iiwa_spec
+from screwgraph.robots.iiwa14 import (
+    ARM_JOINT_NAMES,
+    FINGER_JOINT_NAMES,
+    GRIPPER_STROKE_M,
+    HOME_Q_RAD,
+    iiwa_spec,
+)
 from screwgraph.screw import JointType, exp_twist, twist_from_joint
 from screwgraph.synthetic import JointTruth
 from screwgraph.world.cabinet import FrontSpec
 from screwgraph.world.cabinet_mjcf import handle_layout
 from screwgraph.world.camera import SimCamera
-from screwgraph.world.scene import DEFAULT_SCENE, ROBOT_PREFIX, SceneDescription, build_scene
-from screwgraph.world.part_geometry import (FLIP_ABOUT_X, geom_corners_world, handle_z_points_into_part, lookup_id,
-                                            opening_sign, part_geoms, site_pose)
+from screwgraph.world.part_geometry import (
+    FLIP_ABOUT_X,
+    geom_corners_world,
+    handle_z_points_into_part,
+    lookup_id,
+    opening_sign,
+    part_geoms,
+    site_pose,
+)
+from screwgraph.world.scene import (
+    DEFAULT_SCENE,
+    ROBOT_PREFIX,
+    SceneDescription,
+    build_scene,
+)
 from screwgraph.world.sim_robot import SimRobot
 
 PAD_GEOMS = ("pad_left", "pad_right")

@@ -21,7 +21,6 @@ translations and near pi.
 
 from __future__ import annotations
 
-
 from functools import partial
 
 import gtsam
