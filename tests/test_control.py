@@ -11,15 +11,17 @@ import mujoco
 import numpy as np
 import pytest
 
+from screwgraph.control.compliant_opening import CompliantOpening
+from screwgraph.control.cpu_stopwatch import CpuStopwatch
 from screwgraph.control.differential_ik import DifferentialIK, IKConfig, pose_error
 from screwgraph.control.exploration import CompliantProbe, Exploration, probe_directions
-from screwgraph.control.opening_config import OpeningConfig
-from screwgraph.control.opening_controller import (
-    OpeningController,
+from screwgraph.control.grasp_motions import (
     follow_measured_rotation,
     grasp_candidates,
     offset_along_approach,
 )
+from screwgraph.control.opening_config import OpeningConfig
+from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.opening_schedule import (
     OpeningSchedule,
     exp_twist_matrix,
@@ -497,20 +499,20 @@ def _stopping_controller(estimator, xi_world, config=OpeningConfig()):
     from screwgraph.control.estimate_supervisor import EstimateSupervisor
 
     schedule = SimpleNamespace(direction=0)
-    return SimpleNamespace(config=config, estimator=estimator, xi_world=xi_world, events=[], estimator_cpu_s=0.0,
-                           _supervisor=EstimateSupervisor(config), _schedule=schedule)
+    return SimpleNamespace(config=config, estimator=estimator, xi_world=xi_world, events=[],
+                           estimator_cpu=CpuStopwatch(), supervisor=EstimateSupervisor(config), _schedule=schedule)
 
 
 def test_stopping_on_a_chord_re_solves_once_and_opens_on_when_the_type_changes():
     chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # a prismatic estimate along x: misses the arc by centimetres
     estimator = _FakeEstimator(JointType.PRISMATIC, JointType.REVOLUTE)
     controller = _stopping_controller(estimator, chord)
-    assert OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert CompliantOpening._type_changes_on_resolve(controller, 5.0)
     assert estimator.resolves == 1 and controller._schedule.direction == 1
     assert "prismatic estimate missed the path" in controller.events[-1][1]
     # Only once per opening.
     controller._schedule.direction = 0
-    assert not OpeningController._type_changes_on_resolve(controller, 6.0)
+    assert not CompliantOpening._type_changes_on_resolve(controller, 6.0)
     assert estimator.resolves == 1
 
 
@@ -518,7 +520,7 @@ def test_no_re_solve_when_the_schedule_finishes_by_closing_the_front_again():
     chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     estimator = _FakeEstimator(JointType.PRISMATIC, JointType.REVOLUTE)
     controller = _stopping_controller(estimator, chord, OpeningConfig(close_after_opening=True))
-    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert not CompliantOpening._type_changes_on_resolve(controller, 5.0)
     assert estimator.resolves == 0 and controller._schedule.direction == 0
 
 
@@ -526,13 +528,13 @@ def test_stopping_keeps_stopping_when_the_re_solve_agrees_or_the_estimate_fits_t
     chord = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     agreeing = _FakeEstimator(JointType.PRISMATIC, JointType.PRISMATIC)
     controller = _stopping_controller(agreeing, chord)
-    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert not CompliantOpening._type_changes_on_resolve(controller, 5.0)
     assert agreeing.resolves == 1 and controller._schedule.direction == 0
     # A hinge about z through (0, 0.3, 0) explains the arc exactly: no re-solve at all.
     hinge = np.r_[0.0, 0.0, 1.0, np.cross([0.0, 0.3, 0.0], [0.0, 0.0, 1.0])]
     fitting = _FakeEstimator(JointType.REVOLUTE, JointType.PRISMATIC)
     controller = _stopping_controller(fitting, hinge)
-    assert not OpeningController._type_changes_on_resolve(controller, 5.0)
+    assert not CompliantOpening._type_changes_on_resolve(controller, 5.0)
     assert fitting.resolves == 0
 
 

@@ -11,13 +11,10 @@ import numpy as np
 import pytest
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.batch_estimator import (
-    EstimatorConfig,
-    estimate_articulation,
-    fit_joint_model,
-    fit_rigid,
-)
+from screwgraph.estimation.batch_estimator import estimate_articulation
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.estimation.model_fit import fit_joint_model, fit_rigid
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import MeasurementNoise, noise_profile
 from screwgraph.screw import (
@@ -156,7 +153,7 @@ def test_no_motion_is_rigid(seed):
     est = estimate_articulation(traj)
 
     assert est.joint_type is JointType.RIGID
-    assert est.type_probabilities["rigid"] == max(est.type_probabilities.values())
+    assert est.type_probabilities[JointType.RIGID] == max(est.type_probabilities.values())
     np.testing.assert_array_equal(est.twist_world, np.zeros(6))
     np.testing.assert_array_equal(est.axis_direction, np.zeros(3))
     assert est.axis_point is None and est.covariance_world is None
@@ -169,7 +166,7 @@ def test_rigid_fit_of_exact_copies_has_zero_error():
     rng = np.random.default_rng(7)
     T = sample_drawer(rng).grasp_pose(0.0)
     fit = fit_rigid(Trajectory.from_poses([T] * 5))
-    assert fit.model == "rigid"
+    assert fit.model == JointType.RIGID
     assert fit.data_error == pytest.approx(0.0, abs=1e-12)
     assert fit.T_world_ref.equals(T, 1e-9)
 
@@ -188,7 +185,7 @@ def test_type_probabilities_and_covariance_are_well_formed(kind, seed):
     est = estimate_articulation(measure(truth, thetas, NOISY, rng), EstimatorConfig(noise=NOISY))
 
     probs = est.type_probabilities
-    assert set(probs) == {"rigid", "revolute", "prismatic"}
+    assert set(probs) == {JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC}
     assert all(0.0 <= p <= 1.0 for p in probs.values())
     assert sum(probs.values()) == pytest.approx(1.0, abs=1e-12)
     assert max(probs, key=probs.get) == est.joint_type.value
@@ -254,8 +251,8 @@ def _one_degree_window(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_correct_prior_improves_revolute_fit_on_short_window(seed):
     truth, traj, prior = _one_degree_window(seed)
-    without = fit_joint_model("revolute", traj)
-    with_prior = fit_joint_model("revolute", traj, prior=prior)
+    without = fit_joint_model(JointType.REVOLUTE, traj)
+    with_prior = fit_joint_model(JointType.REVOLUTE, traj, prior=prior)
     s_prior = _similarity(with_prior.twist_world, truth)
     assert s_prior > 0.999
     assert s_prior > _similarity(without.twist_world, truth)
@@ -281,7 +278,7 @@ def test_paper_type_rule_returns_valid_estimate(seed):
     _assert_normalised(est)
     assert est.thetas.shape == (len(traj),) and est.thetas[0] == 0.0
     assert np.all(np.isfinite(est.thetas))
-    assert "bic" in est.diagnostics and "screw" in est.diagnostics["bic"]
+    assert "bic" in est.diagnostics and JointType.SCREW in est.diagnostics["bic"]
 
 
 @pytest.mark.parametrize("seed", [0, 1])

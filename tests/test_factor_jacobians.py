@@ -43,6 +43,7 @@ from screwgraph.estimation.joint_parameters import (
     read_twist,
     twist_prior_factor,
 )
+from screwgraph.screw import JointType
 
 STEP = 1e-6
 #: Absolute tolerance on Jacobian entries (see the module docstring).
@@ -51,7 +52,7 @@ JAC_ATOL = 1e-5
 FORMULA_ATOL = 1e-9
 
 K_XI, K_THETA, K_B, K_A = 0, 1, 2, 3
-MODELS = ("screw", "revolute", "prismatic")
+MODELS = (JointType.SCREW, JointType.REVOLUTE, JointType.PRISMATIC)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -110,11 +111,11 @@ def check_jacobians(factor, values, sigmas, atol: float = JAC_ATOL) -> None:
 
 def reference_twist(model: str, values: gtsam.Values, key: int) -> np.ndarray:
     """The twist a joint-parameter variable represents, recomputed independently of the package."""
-    if model == "revolute":
+    if model == JointType.REVOLUTE:
         T = values.atPose3(key)  # hinge along the joint frame's z axis, through its origin
         s = T.rotation().matrix()[:, 2]
         return np.r_[s, np.cross(T.translation(), s)]
-    if model == "prismatic":
+    if model == JointType.PRISMATIC:
         return np.r_[np.zeros(3), values.atUnit3(key).point3()]
     return np.asarray(values.atVector(key))
 
@@ -124,9 +125,9 @@ def insert_parameter(values: gtsam.Values, model: str, rng: np.random.Generator,
 
     ``kind``: "generic" (random), "pure_translation" (screw only: omega = 0, v random).
     """
-    if model == "revolute":
+    if model == JointType.REVOLUTE:
         values.insert(K_XI, _random_pose(rng))
-    elif model == "prismatic":
+    elif model == JointType.PRISMATIC:
         values.insert(K_XI, gtsam.Unit3(_unit(rng)))
     elif kind == "pure_translation":
         values.insert(K_XI, np.r_[np.zeros(3), rng.uniform(-1.5, 1.5, 3)])
@@ -145,10 +146,10 @@ ARTICULATION_CASES = [
     *[(m, "random") for m in MODELS],
     *[(m, "theta_1e-7") for m in MODELS],
     *[(m, "theta_0") for m in MODELS],
-    ("prismatic", "pure_translation"),
-    ("screw", "pure_translation"),
-    ("screw", "u_near_pi"),
-    ("revolute", "u_near_pi"),
+    (JointType.PRISMATIC, "pure_translation"),
+    (JointType.SCREW, "pure_translation"),
+    (JointType.SCREW, "u_near_pi"),
+    (JointType.REVOLUTE, "u_near_pi"),
     *[(m, "residual_near_pi") for m in MODELS],
 ]
 
@@ -257,10 +258,10 @@ def test_joint_parameter_round_trip(model: str) -> None:
     rng = np.random.default_rng(11)
     for _ in range(20):
         s, q = _unit(rng), rng.uniform(-2, 2, 3)
-        if model == "prismatic":
+        if model == JointType.PRISMATIC:
             xi = np.r_[np.zeros(3), s * rng.uniform(0.2, 3.0)]
             expected = np.r_[np.zeros(3), s]
-        elif model == "revolute":
+        elif model == JointType.REVOLUTE:
             xi = np.r_[s, np.cross(q, s)] * rng.uniform(0.2, 3.0)
             expected = np.r_[s, np.cross(q, s)]
         else:
@@ -362,13 +363,13 @@ def test_joint_frame_gauge_directions_do_not_change_the_hinge() -> None:
     rng = np.random.default_rng(3)
     values = gtsam.Values()
     values.insert(K_XI, _random_pose(rng))
-    xi0 = reference_twist("revolute", values, K_XI)
+    xi0 = reference_twist(JointType.REVOLUTE, values, K_XI)
     for i in range(6):
         delta = gtsam.VectorValues()
         d = np.zeros(6)
         d[i] = 0.3
         delta.insert(K_XI, d)
-        xi1 = reference_twist("revolute", values.retract(delta), K_XI)
+        xi1 = reference_twist(JointType.REVOLUTE, values.retract(delta), K_XI)
         if i in (2, 5):
             np.testing.assert_allclose(xi1, xi0, atol=1e-12)
         else:
@@ -383,9 +384,9 @@ def test_joint_frame_gauge_directions_do_not_change_the_hinge() -> None:
 #: A hinge twist always has |omega| = 1 (no pure translation); only the revolute model has a joint frame.
 TWIST_PRIOR_CASES = [
     *[(m, r) for m in MODELS for r in ("random", "at_prior")],
-    ("screw", "pure_translation"),
-    ("prismatic", "pure_translation"),
-    ("revolute", "identity_frame"),
+    (JointType.SCREW, "pure_translation"),
+    (JointType.PRISMATIC, "pure_translation"),
+    (JointType.REVOLUTE, "identity_frame"),
 ]
 
 
@@ -410,7 +411,7 @@ def test_twist_prior_factor(model: str, regime: str, seed: int) -> None:
 def test_twist_prior_copies_its_target() -> None:
     """Mutating the caller's array after construction must not move the prior."""
     target = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
-    factor = twist_prior_factor("screw", K_XI, target, gtsam.noiseModel.Unit.Create(6))
+    factor = twist_prior_factor(JointType.SCREW, K_XI, target, gtsam.noiseModel.Unit.Create(6))
     target[:] = 5.0
     values = gtsam.Values()
     values.insert(K_XI, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
@@ -464,13 +465,13 @@ def test_checker_detects_a_wrong_jacobian() -> None:
     from screwgraph.estimation.factors.articulation_factor import articulation_error
 
     def wrong(this, values, jacobians):
-        e = articulation_error("screw", this, values, jacobians)
+        e = articulation_error(JointType.SCREW, this, values, jacobians)
         if jacobians is not None:
             # d r / d T_B without the Ad(D^-1): what a left-perturbation derivation would give.
             jacobians[2] = -gtsam.Pose3.LogmapDerivative(e)
         return e
 
-    values = build_articulation_values("screw", "random", 0)
+    values = build_articulation_values(JointType.SCREW, "random", 0)
     factor = gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(6), [K_XI, K_THETA, K_B, K_A], wrong)
     with pytest.raises(AssertionError):
         check_jacobians(factor, values, np.ones(6))

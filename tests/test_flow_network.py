@@ -13,16 +13,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from screwgraph.errors import InputError  # noqa: E402
-from screwgraph.flow_training.flow_dataset import (  # noqa: E402
-    KIND_NAMES,
-    FlowDatasetConfig,
-    FrontViewRenderer,
-    generate_samples,
-    load_dataset,
-    normalise_points,
-    save_dataset,
-    stack_samples,
-)
+from screwgraph.flow_training.dataset_files import load_dataset, save_dataset, stack_samples  # noqa: E402
+from screwgraph.flow_training.flow_dataset import KIND_NAMES, FlowDatasetConfig  # noqa: E402
+from screwgraph.flow_training.random_front_views import FrontViewRenderer, generate_samples  # noqa: E402
+from screwgraph.perception.articulation_flow import normalise_points  # noqa: E402
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec  # noqa: E402
 
 needs_torch = pytest.mark.skipif(importlib.util.find_spec("torch") is None,
@@ -108,7 +102,7 @@ def test_dataset_mask_may_leak_into_a_closed_neighbour_whose_points_do_not_move(
 def test_dataset_face_only_mask_leaves_the_panel_edges_to_the_context(renderer):
     """An open door seen from the front: with ``p_mask_face_only`` = 1 no mask point lies behind the face
     (depth without noise here), and the panel's edge, seen beside it, is in the context ring."""
-    from screwgraph.flow_training.flow_dataset import FACE_BEHIND_M
+    from screwgraph.flow_training.training_masks import FACE_BEHIND_M
 
     config = FlowDatasetConfig(p_mask_face_only=1.0, p_mask_leak=0.0, depth_noise_at_1m_m=(0.0, 0.0))
     with FrontViewRenderer(renderer.cabinet, config) as face_only:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.measurement_selection import MeasurementSelector
 from screwgraph.estimation.online_estimator import (
     OnlineArticulationEstimator,

@@ -13,13 +13,14 @@ import pytest
 from screwgraph.cli import main
 from screwgraph.errors import InputError
 from screwgraph.screw import JointType
+from screwgraph.world.front_lookup import ObjectFront
 from screwgraph.world.object_placement import (
     PLACEMENT_HEIGHT_RANGE_M,
     PLACEMENT_REACH_M,
     place_object_in_reach,
 )
-from screwgraph.world.scene import ObjectPlacement, SceneDescription
-from screwgraph.world.sim_world import ObjectFront, SimWorld, T_world_base_of
+from screwgraph.world.scene import ObjectPlacement, SceneDescription, T_world_base_of
+from screwgraph.world.sim_world import SimWorld
 
 ROOT = Path(__file__).resolve().parents[1]
 DOOR = str(ROOT / "examples" / "objects" / "door.xml")

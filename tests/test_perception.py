@@ -453,7 +453,7 @@ def test_prior_rejects_bad_input():
 def test_revolute_jacobian_matches_numerical_derivatives():
     """The Gauss-Newton Jacobian of ``r_i = f_i - omega x (p_i - q)``, at random points, near omega = 0
     and at a large rate; central differences with step 1e-6 agree to 1e-6."""
-    from screwgraph.perception.affordance_prior import _revolute_jacobian
+    from screwgraph.perception.rigid_flow_field import revolute_jacobian as _revolute_jacobian
 
     rng = np.random.default_rng(4)
     points, flow = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))

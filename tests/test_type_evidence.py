@@ -7,8 +7,9 @@ import pytest
 from scipy.special import i0
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.batch_estimator import estimate_articulation, fit_joint_model
+from screwgraph.estimation.batch_estimator import estimate_articulation
 from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.estimation.model_fit import fit_joint_model
 from screwgraph.estimation.type_evidence import (
     TypeEvidenceConfig,
     curvature_sigma,
@@ -99,7 +100,7 @@ def test_likelihood_ratio_on_drawers_is_chi_square_with_two_dof():
     for _ in range(24):
         truth = sample_drawer(rng)
         traj = measure(truth, np.linspace(0.0, 0.04, 10), NOISY, rng)
-        lr = 2.0 * (fit_joint_model("prismatic", traj).data_error - fit_joint_model("revolute", traj).data_error)
+        lr = 2.0 * (fit_joint_model(JointType.PRISMATIC, traj).data_error - fit_joint_model(JointType.REVOLUTE, traj).data_error)
         lrs.append(max(lr, 0.0))
     # Mean of chi2(2) is 2, the standard error of a mean of 24 draws is 0.41: allow 3 of them.
     assert abs(np.mean(lrs) - 2.0) < 1.25, lrs
@@ -152,8 +153,8 @@ def test_correct_hinge_prior_raises_revolute_probability_on_one_degree():
     for seed in range(6):
         truth, traj = _window("door", seed, np.deg2rad(1.0))
         prior = TwistPrior.isotropic(truth.twist_world, 1e-3, source="truth")
-        plain = estimate_articulation(traj).type_probabilities["revolute"]
-        helped = estimate_articulation(traj, prior=prior).type_probabilities["revolute"]
+        plain = estimate_articulation(traj).type_probabilities[JointType.REVOLUTE]
+        helped = estimate_articulation(traj, prior=prior).type_probabilities[JointType.REVOLUTE]
         raised += helped > plain
     # Observed 5 of 6: a prior the data happen to contradict (no curvature in the noise) may lower it.
     assert raised >= 4
@@ -165,4 +166,4 @@ def test_wrong_hinge_prior_is_refuted_by_four_centimetres_of_straight_travel():
         door = sample_door(np.random.default_rng(100 + seed))
         est = estimate_articulation(traj, prior=TwistPrior.isotropic(door.twist_world, 1e-3, source="wrong"))
         assert est.joint_type is JointType.PRISMATIC
-        assert est.type_probabilities["prismatic"] > 0.9
+        assert est.type_probabilities[JointType.PRISMATIC] > 0.9

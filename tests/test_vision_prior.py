@@ -361,7 +361,7 @@ def test_demo_with_a_click_on_nothing_goes_on_without_a_prior(tmp_path, capsys):
 
 
 def test_demo_click_picks_the_front_under_it():
-    from screwgraph.demo import front_under_click
+    from screwgraph.demo.demo_run import front_under_click
 
     assert front_under_click(DEFAULT_SCENE, (240, 300)) == "front_a"
     assert front_under_click(DEFAULT_SCENE, (413, 150)) == "front_d"

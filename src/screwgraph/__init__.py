@@ -30,7 +30,7 @@ _PUBLIC = {
     "OnlineArticulationEstimator": "screwgraph.estimation.online_estimator",
     "OnlineConfig": "screwgraph.estimation.online_estimator",
     "estimate_articulation": "screwgraph.estimation.batch_estimator",
-    "EstimatorConfig": "screwgraph.estimation.batch_estimator",
+    "EstimatorConfig": "screwgraph.estimation.estimator_config",
     "ArticulationEstimate": "screwgraph.estimation.articulation_estimate",
     "TwistPrior": "screwgraph.estimation.factors.affordance_factor",
     "read_trajectory": "screwgraph.trajectory_io",
@@ -60,7 +60,8 @@ __all__ = [
 if TYPE_CHECKING:
     from screwgraph.errors import InputError, ScrewgraphError
     from screwgraph.estimation.articulation_estimate import ArticulationEstimate
-    from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation
+    from screwgraph.estimation.batch_estimator import estimate_articulation
+    from screwgraph.estimation.estimator_config import EstimatorConfig
     from screwgraph.estimation.factors.affordance_factor import TwistPrior
     from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
     from screwgraph.noise_profile import MeasurementNoise

@@ -106,10 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="screwgraph", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _estimate_parser(sub)
-    from screwgraph import demo
+    from screwgraph.demo import demo_command
     from screwgraph.trials import open_command
 
-    demo.add_parser(sub)
+    demo_command.add_parser(sub)
     open_command.add_parser(sub)
     _experiment_parser(sub)
     _bench_parser(sub)
@@ -117,15 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_estimate(args) -> int:
-    from screwgraph.estimation.batch_estimator import (
-        EstimatorConfig,
-        estimate_articulation,
-    )
+    from screwgraph.estimation.batch_estimator import estimate_articulation
+    from screwgraph.estimation.estimator_config import EstimatorConfig
     from screwgraph.estimation.initial_guess import project_thetas
     from screwgraph.estimation.measurement_selection import MeasurementSelector
     from screwgraph.example_data import example_path
     from screwgraph.noise_profile import MeasurementNoise
-    from screwgraph.screw import transform_twist
+    from screwgraph.screw import JointType, transform_twist
     from screwgraph.trajectory_io import read_trajectory
 
     path = args.file or example_path()
@@ -135,7 +133,7 @@ def run_estimate(args) -> int:
     selected = np.arange(len(trajectory)) if args.no_selection else _select(trajectory, MeasurementSelector())
     estimate = estimate_articulation(trajectory.subset(selected), config)
     thetas = np.zeros(len(trajectory))
-    if estimate.joint_type.value != "rigid":
+    if estimate.joint_type is not JointType.RIGID:
         xi_ref = transform_twist(estimate.T_world_ref.inverse(), estimate.twist_world)
         thetas = project_thetas(trajectory, np.arange(len(trajectory)), estimate.T_world_ref, xi_ref)
     out = estimate.to_json_dict(thetas)
@@ -187,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "estimate":
             return run_estimate(args)
         if args.command == "demo":
-            from screwgraph.demo import run_from_args
+            from screwgraph.demo.demo_command import run_from_args
             return run_from_args(args)
         if args.command == "open":
             from screwgraph.trials.open_command import run_from_args

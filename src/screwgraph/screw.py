@@ -30,11 +30,16 @@ PAPER_PRISMATIC_OMEGA_THRESHOLD = 0.01
 
 
 class JointType(str, enum.Enum):
-    """The kind of joint that connects the moving part to the static one."""
+    """The kind of joint that connects the moving part to the static one.
+
+    ``SCREW`` is the general (helical) joint, the paper's unconstrained twist: the estimator fits it under the
+    paper's type rule and then reports it as revolute or prismatic by the size of ``omega``.
+    """
 
     REVOLUTE = "revolute"
     PRISMATIC = "prismatic"
     RIGID = "rigid"
+    SCREW = "screw"
 
 
 @dataclass(frozen=True)

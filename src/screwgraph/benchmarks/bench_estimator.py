@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.online_estimator import (
     OnlineArticulationEstimator,
     OnlineConfig,

@@ -44,8 +44,8 @@ def bench_vision(repeats: int = 20, n_subsets: int | None = None) -> dict:
     """Per-front timings (see the module docstring); call after :func:`~screwgraph.benchmarks.bench_sim.pin_to_one_core`."""
     import torch
 
-    from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
     from screwgraph.flow_training.ground_truth_flow import front_mask
+    from screwgraph.flow_training.random_front_views import prefer_single_thread_rendering
     from screwgraph.perception.affordance_prior import METHODS, prior_from_flow
     from screwgraph.perception.flow_network import load_flow_network
     from screwgraph.perception.point_cloud import project_points_world

@@ -14,5 +14,9 @@ Modules:
     grasp_motions      grasp planning, the approach / insert / close-gripper phases and their motions
     estimate_supervisor forces an estimator re-solve when the estimate keeps missing the measured path
     exploration        compliant probing for a free direction when the guess moves nothing
-    opening_controller approach, pre-grasp, grasp, close the gripper, open in closed loop at 100 Hz
+    twist_choice       the twist the opening follows (the estimate oriented to open, or the fallback guess)
+    stall_watch        when the opening stops gaining ground: explore, give up, end stop or closed
+    cpu_stopwatch      CPU seconds spent inside chosen blocks (the estimator's calls)
+    compliant_opening  the ``open`` phase: follow the latest estimate compliantly, feed the estimator, explore
+    opening_controller the phase machine: approach, insert, close the gripper, open at 100 Hz, done or failed
 """

@@ -2,7 +2,7 @@
 
 Compliance: the approach runs stiff (``approach_stiffness_nm_rad``, the robot's defaults) for accurate
 positioning; the opening runs soft (``opening_stiffness_nm_rad``, about a third). See
-:mod:`screwgraph.control.opening_controller` for why, and :mod:`screwgraph.control.exploration` for the
+:mod:`screwgraph.control.compliant_opening` for why, and :mod:`screwgraph.control.exploration` for the
 probing that the ``explore*`` / ``probe_*`` settings govern.
 """
 
@@ -19,7 +19,7 @@ from screwgraph.errors import InputError
 FREE_ROTATIONS = ("none", "bar", "bar_and_closing")
 #: The robot's default joint impedance (KUKA examples: a few hundred to a thousand N m/rad).
 APPROACH_STIFFNESS_NM_RAD = (1000.0, 1000.0, 800.0, 800.0, 500.0, 300.0, 200.0)
-#: Softer for the opening: see :mod:`screwgraph.control.opening_controller`.
+#: Softer for the opening: see :mod:`screwgraph.control.compliant_opening`.
 OPENING_STIFFNESS_NM_RAD = (400.0, 400.0, 300.0, 300.0, 150.0, 100.0, 60.0)
 
 

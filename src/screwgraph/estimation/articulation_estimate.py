@@ -27,7 +27,7 @@ class ArticulationEstimate:
         axis_point: (3,) the point of the axis closest to the first position; None unless revolute.
         thetas: (N,) angle (rad) or travel (m) of each fitted measurement, ``thetas[0] == 0``.
         covariance_world: (6, 6) marginal covariance of ``twist_world``, or None.
-        type_probabilities: model name -> probability (BIC rule), or None (paper rule).
+        type_probabilities: joint type -> probability (evidence and BIC rules), or None (paper rule).
         T_world_ref: the estimated pose of the grasp at theta = 0 (the static part's frame B).
         pitch: metres per radian along the axis (0 for a hinge; inf if prismatic).
     """
@@ -38,7 +38,7 @@ class ArticulationEstimate:
     axis_point: np.ndarray | None
     thetas: np.ndarray
     covariance_world: np.ndarray | None
-    type_probabilities: dict[str, float] | None
+    type_probabilities: dict[JointType, float] | None
     T_world_ref: gtsam.Pose3
     pitch: float = 0.0
     diagnostics: dict = field(default_factory=dict)
@@ -59,7 +59,8 @@ class ArticulationEstimate:
             "theta_unit": "m" if self.joint_type is JointType.PRISMATIC else "rad",
             "n_measurements": int(thetas.size),
             "covariance": None if self.covariance_world is None else [_list(r) for r in self.covariance_world],
-            "type_probabilities": self.type_probabilities,
+            "type_probabilities": None if self.type_probabilities is None
+            else {joint_type.value: float(p) for joint_type, p in self.type_probabilities.items()},
         }
 
 
@@ -74,7 +75,7 @@ def estimate_from_twist(
     T_world_ref: gtsam.Pose3,
     first_position: np.ndarray,
     covariance_world: np.ndarray | None = None,
-    type_probabilities: dict[str, float] | None = None,
+    type_probabilities: dict[JointType, float] | None = None,
     diagnostics: dict | None = None,
 ) -> ArticulationEstimate:
     """Normalise and orient a fitted twist (any scale, any sign) into an :class:`ArticulationEstimate`."""

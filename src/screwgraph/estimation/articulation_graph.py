@@ -46,6 +46,7 @@ from screwgraph.estimation.joint_parameters import (
     joint_parameter_value,
 )
 from screwgraph.noise_profile import MeasurementNoise
+from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
 
 KEY_XI = X(0)
@@ -54,7 +55,7 @@ REGULARISER_SIGMA = 10.0
 #: Standard deviation (rad) of the position-only gauge prior on the rotation of T_world_B.
 ROTATION_GAUGE_SIGMA = 0.1
 #: The free parameters of each joint model besides the angles and the reference pose.
-MODEL_DOF = {"revolute": 4, "prismatic": 2, "screw": 5}
+MODEL_DOF = {JointType.REVOLUTE: 4, JointType.PRISMATIC: 2, JointType.SCREW: 5}
 JOINT_MODELS = tuple(MODEL_DOF)
 
 
@@ -106,7 +107,7 @@ def measurement_factor(settings: GraphSettings, trajectory: Trajectory, k: int, 
     return pose_measurement_factor(key, trajectory.pose(k), noise)
 
 
-def data_factors(model: str, settings: GraphSettings, trajectory: Trajectory, indices) -> gtsam.NonlinearFactorGraph:
+def data_factors(model: JointType, settings: GraphSettings, trajectory: Trajectory, indices) -> gtsam.NonlinearFactorGraph:
     """Kinematic and articulation factors of the measurements ``indices`` (0 must come first)."""
     graph = gtsam.NonlinearFactorGraph()
     kin, art = settings.kinematic_noise(), settings.articulation_noise()
@@ -126,7 +127,7 @@ def rotation_gauge_prior(T_world_ref_init: gtsam.Pose3) -> gtsam.NonlinearFactor
 
 
 def model_factors(
-    model: str,
+    model: JointType,
     settings: GraphSettings,
     xi_center_ref: np.ndarray,
     T_world_ref_init: gtsam.Pose3,
@@ -135,10 +136,10 @@ def model_factors(
     """Gauge fixes, the weak regulariser centred on ``xi_center_ref``, the optional affordance factor."""
     graph = gtsam.NonlinearFactorGraph()
     center = joint_parameter_value(model, xi_center_ref)
-    if model == "revolute":
+    if model == JointType.REVOLUTE:
         graph.add(joint_frame_gauge_factor(KEY_XI, center))
         graph.add(gtsam.PriorFactorPose3(KEY_XI, center, gtsam.noiseModel.Isotropic.Sigma(6, REGULARISER_SIGMA)))
-    elif model == "prismatic":
+    elif model == JointType.PRISMATIC:
         graph.add(gtsam.PriorFactorUnit3(KEY_XI, center, gtsam.noiseModel.Isotropic.Sigma(2, REGULARISER_SIGMA)))
     else:
         graph.add(screw_gauge_factor(KEY_XI))

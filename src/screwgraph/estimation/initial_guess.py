@@ -13,7 +13,7 @@ import numpy as np
 
 from screwgraph.estimation.geometric_fits import fit_circle, fit_line
 from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
-from screwgraph.screw import normalize_twist, transform_twist
+from screwgraph.screw import JointType, normalize_twist, transform_twist
 from screwgraph.trajectory import Trajectory
 
 #: Below this distance from the axis (m) the angle of a point around a hinge is ill-defined, and the
@@ -28,24 +28,24 @@ def reference_pose_guess(trajectory: Trajectory) -> gtsam.Pose3:
     return gtsam.Pose3(gtsam.Rot3(), trajectory.positions_world[0])
 
 
-def cast_to_model(xi_world: np.ndarray, model: str, T_world_ref: gtsam.Pose3) -> np.ndarray | None:
+def cast_to_model(xi_world: np.ndarray, model: JointType, T_world_ref: gtsam.Pose3) -> np.ndarray | None:
     """The world twist as a reference-frame twist in ``model``'s gauge, or None if it cannot be cast."""
     xi_world = np.asarray(xi_world, dtype=float)
     if not np.all(np.isfinite(xi_world)) or not np.any(xi_world):
         return None
     xi_ref = transform_twist(T_world_ref.inverse(), xi_world)
     omega, v = xi_ref[:3], xi_ref[3:]
-    if model == "revolute":
+    if model == JointType.REVOLUTE:
         n = np.linalg.norm(omega)
         if n < 1e-9:
             return None
         s = omega / n
         v_perp = (v - s * (s @ v)) / n  # drop the pitch: the hinge about the same axis line
         return np.r_[s, v_perp]
-    if model == "prismatic":
+    if model == JointType.PRISMATIC:
         if np.linalg.norm(v) < 1e-12:
             return None
-        return normalize_twist(np.r_[np.zeros(3), v], "prismatic")[0]
+        return normalize_twist(np.r_[np.zeros(3), v], JointType.PRISMATIC)[0]
     return xi_ref / np.linalg.norm(xi_ref)
 
 

@@ -25,7 +25,7 @@ from functools import partial
 import gtsam
 import numpy as np
 
-from screwgraph.screw import normalize_twist
+from screwgraph.screw import JointType, normalize_twist
 
 E_Z = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 #: The gauge prior is a pure gauge fix (it does not change the fitted axis), so any sigma works;
@@ -48,24 +48,24 @@ def twist_from_direction(direction: gtsam.Unit3) -> tuple[np.ndarray, np.ndarray
     return xi, jac
 
 
-def twist_and_jacobian(model: str, values: gtsam.Values, key: int) -> tuple[np.ndarray, np.ndarray]:
+def twist_and_jacobian(model: JointType, values: gtsam.Values, key: int) -> tuple[np.ndarray, np.ndarray]:
     """The reference-frame twist stored under ``key`` for ``model``, and d xi / d (that variable)."""
-    if model == "revolute":
+    if model == JointType.REVOLUTE:
         return twist_from_joint_frame(values.atPose3(key))
-    if model == "prismatic":
+    if model == JointType.PRISMATIC:
         return twist_from_direction(values.atUnit3(key))
     return np.asarray(values.atVector(key)), np.eye(6)
 
 
-def joint_parameter_value(model: str, xi_ref: np.ndarray):
+def joint_parameter_value(model: JointType, xi_ref: np.ndarray):
     """The graph variable that represents the (normalised, reference-frame) twist ``xi_ref``."""
     xi_ref = np.asarray(xi_ref, dtype=float)
-    if model == "revolute":
-        xi, _ = normalize_twist(xi_ref, "revolute")
+    if model == JointType.REVOLUTE:
+        xi, _ = normalize_twist(xi_ref, JointType.REVOLUTE)
         s = xi[:3]
         q = np.cross(s, xi[3:])  # the point of the axis closest to the origin of B
         return gtsam.Pose3(_rotation_with_z(s), q)
-    if model == "prismatic":
+    if model == JointType.PRISMATIC:
         return gtsam.Unit3(xi_ref[3:])
     return xi_ref / np.linalg.norm(xi_ref)
 
@@ -78,15 +78,15 @@ def _rotation_with_z(z: np.ndarray) -> gtsam.Rot3:
     return gtsam.Rot3(np.column_stack([x, np.cross(z, x), z]))
 
 
-def insert_joint_parameter(values: gtsam.Values, key: int, model: str, xi_ref: np.ndarray) -> None:
+def insert_joint_parameter(values: gtsam.Values, key: int, model: JointType, xi_ref: np.ndarray) -> None:
     value = joint_parameter_value(model, xi_ref)
-    if model == "screw":
+    if model == JointType.SCREW:
         values.insert(key, np.asarray(value))
     else:
         values.insert(key, value)
 
 
-def read_twist(model: str, values: gtsam.Values, key: int) -> np.ndarray:
+def read_twist(model: JointType, values: gtsam.Values, key: int) -> np.ndarray:
     return twist_and_jacobian(model, values, key)[0]
 
 
@@ -108,13 +108,13 @@ def joint_frame_gauge_factor(key: int, anchor: gtsam.Pose3) -> gtsam.CustomFacto
     return gtsam.CustomFactor(noise, [key], partial(_joint_frame_gauge_error, anchor))
 
 
-def _twist_prior_error(model: str, xi_tilde: np.ndarray, this, values, jacobians):
+def _twist_prior_error(model: JointType, xi_tilde: np.ndarray, this, values, jacobians):
     xi, jac = twist_and_jacobian(model, values, this.keys()[0])
     if jacobians is not None:
         jacobians[0] = jac
     return xi - xi_tilde
 
 
-def twist_prior_factor(model: str, key: int, xi_tilde_ref: np.ndarray, noise) -> gtsam.CustomFactor:
+def twist_prior_factor(model: JointType, key: int, xi_tilde_ref: np.ndarray, noise) -> gtsam.CustomFactor:
     """A prior ``xi(parameters) - xi_tilde`` on the twist, whatever its parametrisation."""
     return gtsam.CustomFactor(noise, [key], partial(_twist_prior_error, model, np.asarray(xi_tilde_ref, float).copy()))

@@ -33,7 +33,8 @@ from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, paper_joint_type
 
 
-def type_probabilities(bics: Mapping[str, float], prior: Mapping[str, float] | None = None) -> dict[str, float]:
+def type_probabilities(bics: Mapping[JointType, float], prior: Mapping[JointType, float] | None = None,
+                       ) -> dict[JointType, float]:
     """Posterior probabilities of the models from their BICs and an optional prior over models."""
     names = list(bics)
     log_w = np.array([-0.5 * bics[m] for m in names])
@@ -45,11 +46,11 @@ def type_probabilities(bics: Mapping[str, float], prior: Mapping[str, float] | N
     return {m: float(p) for m, p in zip(names, w)}
 
 
-def select_by_bic(bics: Mapping[str, float], prior: Mapping[str, float] | None = None):
+def select_by_bic(bics: Mapping[JointType, float], prior: Mapping[JointType, float] | None = None):
     """The most probable joint type and all type probabilities."""
     probs = type_probabilities(bics, prior)
     best = max(probs, key=probs.get)
-    return JointType(best), probs
+    return best, probs
 
 
 def select_by_paper_rule(xi_ref: np.ndarray) -> JointType:
@@ -58,7 +59,7 @@ def select_by_paper_rule(xi_ref: np.ndarray) -> JointType:
 
 
 def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, config: TypeEvidenceConfig,
-                       type_prior: Mapping[str, float] | None = None, twist_prior=None, first_position=None):
+                       type_prior: Mapping[JointType, float] | None = None, twist_prior=None, first_position=None):
     """Rigid or moving by BIC (all three models); then revolute or prismatic by curvature evidence.
 
     ``fits`` maps ``rigid``, ``revolute`` and ``prismatic`` to maximum-likelihood fits (no affordance
@@ -66,28 +67,29 @@ def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, con
     ``twist_prior`` (a ``TwistPrior``) replaces the hinge-radius prior by the curvature it predicts at
     ``first_position``, so the data confirm or refute the guess.
     """
-    p_rigid = type_probabilities({m: fits[m].bic for m in ("rigid", "revolute", "prismatic")}, type_prior)["rigid"]
-    likelihood_ratio = max(2.0 * (fits["prismatic"].data_error - fits["revolute"].data_error), 0.0)
-    sigma_c = curvature_sigma(fits["prismatic"].thetas, noise, has_orientation)
+    moving_or_not = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
+    p_rigid = type_probabilities({m: fits[m].bic for m in moving_or_not}, type_prior)[JointType.RIGID]
+    likelihood_ratio = max(2.0 * (fits[JointType.PRISMATIC].data_error - fits[JointType.REVOLUTE].data_error), 0.0)
+    sigma_c = curvature_sigma(fits[JointType.PRISMATIC].thetas, noise, has_orientation)
     prior_revolute = None
-    if type_prior is not None and type_prior.get("revolute", 0.0) + type_prior.get("prismatic", 0.0) > 0.0:
-        prior_revolute = float(np.clip(type_prior.get("revolute", 0.0)
-                                       / (type_prior.get("revolute", 0.0) + type_prior.get("prismatic", 0.0)),
+    if type_prior is not None and type_prior.get(JointType.REVOLUTE, 0.0) + type_prior.get(JointType.PRISMATIC, 0.0) > 0.0:
+        prior_revolute = float(np.clip(type_prior.get(JointType.REVOLUTE, 0.0)
+                                       / (type_prior.get(JointType.REVOLUTE, 0.0) + type_prior.get(JointType.PRISMATIC, 0.0)),
                                        1e-6, 1.0 - 1e-6))
     if not np.isfinite(sigma_c):
         log_bf = 0.0
     else:
-        travel = fits["prismatic"].twist_world[3:] / np.linalg.norm(fits["prismatic"].twist_world[3:])
+        travel = fits[JointType.PRISMATIC].twist_world[3:] / np.linalg.norm(fits[JointType.PRISMATIC].twist_world[3:])
         p0 = np.asarray(first_position, dtype=float)
-        c_hat = curvature_vector(fits["revolute"].twist_world, p0, travel)
+        c_hat = curvature_vector(fits[JointType.REVOLUTE].twist_world, p0, travel)
         if twist_prior is not None and twist_prior.joint_type is JointType.REVOLUTE:
             c_prior, sigma_prior = _prior_curvature(twist_prior, p0, travel)
             log_bf = log_bayes_factor_given_prior(likelihood_ratio, c_hat, sigma_c, c_prior, sigma_prior)
         else:
             log_bf = log_bayes_factor_revolute(likelihood_ratio, float(np.linalg.norm(c_hat)), sigma_c, config)
     p_rev_moving = revolute_probability(log_bf, config, prior_revolute)
-    probs = {"rigid": p_rigid, "revolute": (1.0 - p_rigid) * p_rev_moving,
-             "prismatic": (1.0 - p_rigid) * (1.0 - p_rev_moving)}
+    probs = {JointType.RIGID: p_rigid, JointType.REVOLUTE: (1.0 - p_rigid) * p_rev_moving,
+             JointType.PRISMATIC: (1.0 - p_rigid) * (1.0 - p_rev_moving)}
     if p_rigid >= config.rigid_probability:
         return JointType.RIGID, probs
     kappa_fit = 0.0 if not np.isfinite(sigma_c) else float(np.linalg.norm(c_hat))

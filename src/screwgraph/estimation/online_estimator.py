@@ -33,22 +33,16 @@ import numpy as np
 from screwgraph.errors import InputError
 from screwgraph.estimation import articulation_graph as ag
 from screwgraph.estimation.articulation_estimate import ArticulationEstimate
-from screwgraph.estimation.batch_estimator import (
-    EstimatorConfig,
-    ModelFit,
-    estimate_from_fits,
-    fit_joint_model,
-    fit_rigid,
-    model_fit_from_values,
-)
+from screwgraph.estimation.batch_estimator import estimate_from_fits
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.factors.affordance_factor import TwistPrior
+from screwgraph.estimation.incremental_model import CATCH_UP_ITERATIONS, CATCH_UP_STEPS_PER_N, IncrementalModel
 from screwgraph.estimation.initial_guess import (
-    MIN_LEVER_M,
     candidate_twists_world,
-    project_thetas,
 )
-from screwgraph.estimation.joint_parameters import read_twist
 from screwgraph.estimation.measurement_selection import MeasurementSelector
+from screwgraph.estimation.model_fit import fit_joint_model, fit_rigid
+from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
 
 
@@ -78,131 +72,13 @@ class OnlineConfig:
     relinearize_threshold: float = 0.01
 
 
-#: Extra iSAM2 iterations after a model catches up with several pending measurements at once.
-CATCH_UP_ITERATIONS = 2
-#: A model catches up in steps of n / this many measurements (at least one): see ``_catch_up``.
-CATCH_UP_STEPS_PER_N = 100
-
-
-class _ModelState:
-    """One joint model's iSAM2 instance, its data factors and its latest solution.
-
-    ``latest`` holds only what the next update needs (the joint parameters, ``T_world_B`` and the newest
-    angle): reading every variable back from iSAM2 after each update would cost more than the update.
-    ``full_values()`` computes the whole solution when model selection or a covariance needs it.
-    """
-
-    def __init__(self, model: str, settings: ag.GraphSettings, relinearize_threshold: float):
-        self.model, self.settings = model, settings
-        self.relinearize_threshold = relinearize_threshold
-        self.isam: gtsam.ISAM2 | None = None
-        self.fit: ModelFit | None = None
-        self.latest: gtsam.Values | None = None
-        self.data = gtsam.NonlinearFactorGraph()
-        self.n = 0  # measurements in the graph
-        self._full: gtsam.Values | None = None
-
-    def reset(self, fit: ModelFit) -> None:
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.relinearize_threshold)
-        # Checking every variable for relinearisation at every update costs more than it gains:
-        # a converged twist moves by far less than the threshold per measurement.
-        params.relinearizeSkip = 10
-        self.isam = gtsam.ISAM2(params)
-        self.isam.update(fit.graph, fit.values)
-        self.latest, self._full, self.fit = fit.values, fit.values, fit
-        self.data = gtsam.NonlinearFactorGraph(fit.data)
-        self.n = fit.thetas.size
-
-    def twist_and_ref(self) -> tuple[np.ndarray, gtsam.Pose3]:
-        return read_twist(self.model, self.latest, ag.KEY_XI), self.latest.atPose3(ag.KEY_REF)
-
-    def last_theta(self) -> float:
-        return self.latest.atDouble(ag.key_theta(self.n - 1)) if self.n > 1 else 0.0
-
-    def full_values(self) -> gtsam.Values:
-        if self._full is None:
-            self._full = self.isam.calculateBestEstimate()
-        return self._full
-
-    def add(self, trajectory: Trajectory, indices: list[int], iterations: int | None = None) -> bool:
-        """One incremental update with measurements ``indices`` (the next ones, in order).
-
-        False if the update failed (a non-finite solution, or an indeterminate linear system, which
-        iSAM2 raises when a lagging model's linearisation has gone bad): the caller then re-solves in
-        batch, which rebuilds every iSAM2 instance. ``iterations``: extra iSAM2 iterations after the
-        update (default: ``CATCH_UP_ITERATIONS`` for several measurements, none for one).
-        """
-        xi_ref, T_world_ref = self.twist_and_ref()
-        thetas = _project_new(trajectory, indices, T_world_ref, xi_ref)
-        new_values, previous = gtsam.Values(), self.last_theta()
-        for k, theta in zip(indices, thetas):
-            previous = _continue_angle(float(theta), previous, self.model, xi_ref)
-            ag.insert_measurement_values(new_values, self.settings, trajectory, k, T_world_ref, xi_ref, previous)
-        factors = ag.data_factors(self.model, self.settings, trajectory, indices)
-        try:
-            self.isam.update(factors, new_values)
-            # A catch-up of several measurements moves the solution further than one Gauss-Newton step.
-            extra = (CATCH_UP_ITERATIONS if len(indices) > 1 else 0) if iterations is None else iterations
-            for _ in range(extra):
-                self.isam.update()
-        except RuntimeError:  # gtsam's IndeterminateLinearSystemException: the caller re-solves in batch
-            return False
-        latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(indices[-1])])
-        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
-        if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
-            return False
-        self.data.push_back(factors)
-        self.latest, self._full, self.n = latest, None, indices[-1] + 1
-        return True
-
-    def fit_now(self, with_error: bool = True) -> ModelFit:
-        """The current solution as a ModelFit (``data_error`` NaN unless ``with_error``)."""
-        return model_fit_from_values(self.model, self.settings, self.n, self.full_values(),
-                                     self.data if with_error else None)
-
-
-def _project_new(trajectory: Trajectory, indices: list[int], T_world_ref: gtsam.Pose3, xi_ref: np.ndarray) -> np.ndarray:
-    """Angles of new measurements relative to measurement 0 (the hot path of an update).
-
-    The same projection as ``initial_guess.project_thetas`` for the common case of one new measurement
-    well away from the axis, written with a handful of 3-vector operations; anything else goes to it.
-    """
-    if len(indices) != 1:
-        thetas = project_thetas(trajectory, [0, *indices], T_world_ref, xi_ref)
-        return thetas[1:] - thetas[0]
-    R, t = T_world_ref.rotation().matrix(), T_world_ref.translation()
-    omega = R @ xi_ref[:3]
-    v = R @ xi_ref[3:] + np.cross(t, omega)
-    n_omega = float(np.sqrt(omega @ omega))
-    p0, pk = trajectory.positions_world[0], trajectory.positions_world[indices[0]]
-    if n_omega < 1e-3 * max(float(np.sqrt(v @ v)), 1e-12):
-        return np.array([(pk - p0) @ v / (v @ v)])
-    axis = omega / n_omega
-    q = np.cross(omega, v) / n_omega**2
-    r0, rk = p0 - q, pk - q
-    r0, rk = r0 - (r0 @ axis) * axis, rk - (rk @ axis) * axis
-    if min(r0 @ r0, rk @ rk) <= MIN_LEVER_M**2:
-        thetas = project_thetas(trajectory, [0, *indices], T_world_ref, xi_ref)
-        return thetas[1:] - thetas[0]
-    return np.array([np.arctan2(np.cross(r0, rk) @ axis, rk @ r0) / n_omega])
-
-
-def _continue_angle(theta: float, previous: float, model: str, xi_ref: np.ndarray) -> float:
-    """The projected angle of a new measurement, unwrapped next to the previous one."""
-    if model == "revolute":
-        period = 2 * np.pi / max(np.linalg.norm(xi_ref[:3]), 1e-12)
-        theta = previous + (theta - previous + period / 2) % period - period / 2
-    return theta
-
-
 class OnlineArticulationEstimator:
     """Streams grasp poses (or positions) into per-model iSAM2 graphs and returns the latest estimate."""
 
-    MODELS = ("revolute", "prismatic")
+    MODELS = (JointType.REVOLUTE, JointType.PRISMATIC)
 
     def __init__(self, config: OnlineConfig = OnlineConfig(), prior: TwistPrior | None = None,
-                 position_only: bool = False, type_prior: dict[str, float] | None = None):
+                 position_only: bool = False, type_prior: dict[JointType, float] | None = None):
         if config.estimator.type_rule not in ("evidence", "bic"):
             raise InputError("the online estimator fits revolute and prismatic models and needs type_rule "
                              f"'evidence' or 'bic'; got {config.estimator.type_rule!r}")
@@ -210,11 +86,11 @@ class OnlineArticulationEstimator:
         self.position_only = position_only
         self.selector = MeasurementSelector(config.min_distance_m, np.deg2rad(config.min_angle_deg))
         settings = config.estimator.graph_settings(position_only)
-        self._states = {m: _ModelState(m, settings, config.relinearize_threshold) for m in self.MODELS}
+        self._states = {m: IncrementalModel(m, settings, config.relinearize_threshold) for m in self.MODELS}
         # With an affordance prior, the type is chosen on maximum-likelihood twins of the models: a prior
         # that pulls its model's fit away from the data must not count against that model.
         self._ml_states = {} if prior is None else {
-            m: _ModelState(m, settings, config.relinearize_threshold) for m in self.MODELS}
+            m: IncrementalModel(m, settings, config.relinearize_threshold) for m in self.MODELS}
         # Growing buffers (capacity doubles), so that the trajectory so far is a view, not a copy.
         self._buffer = np.empty((64, 8))  # x y z qx qy qz qw t
         self._n = 0
@@ -222,7 +98,7 @@ class OnlineArticulationEstimator:
         self._estimate: ArticulationEstimate | None = None
         self._since_selection = 0
         self._stale = False
-        self._chosen = "rigid"
+        self._chosen = JointType.RIGID
         #: Wall-clock seconds of each graph update (selected measurements only), for benchmarks.
         self.update_times_s: list[float] = []
         self.batch_resolves = 0
@@ -288,7 +164,7 @@ class OnlineArticulationEstimator:
             self._select()
             return
         self._stale = True
-        if self._chosen != "rigid":
+        if self._chosen != JointType.RIGID:
             chosen = [self._states[self._chosen]] + ([self._ml_states[self._chosen]] if self._ml_states else [])
             if not self._catch_up(chosen, k):
                 self.solve_batch()  # roll back a non-finite update
@@ -319,7 +195,7 @@ class OnlineArticulationEstimator:
         for state in self._all_states():
             if state.latest is not None:
                 starts.append(state.fit.twist_world)
-                starts.append(_current_twist_world(state))
+                starts.append(state.twist_world())
         k = self.config.resolve_starts
         for model, state in self._ml_states.items():
             state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts, k))
@@ -329,14 +205,14 @@ class OnlineArticulationEstimator:
             if model in self._ml_states:
                 own = [self._ml_states[model].fit.twist_world]
                 if state.latest is not None:
-                    own += [state.fit.twist_world, _current_twist_world(state)]
+                    own += [state.fit.twist_world, state.twist_world()]
             state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, own, k))
         self._last_resolve_n = len(trajectory)
         self.batch_resolves += 1
         self._select()
         return self._estimate
 
-    def _all_states(self) -> list[_ModelState]:
+    def _all_states(self) -> list[IncrementalModel]:
         return list(self._states.values()) + list(self._ml_states.values())
 
     def _select(self) -> None:
@@ -346,21 +222,21 @@ class OnlineArticulationEstimator:
             return
         trajectory = self.trajectory()
         rigid = fit_rigid(trajectory, self.config.estimator)
-        fits = {"rigid": rigid, **{m: s.fit_now() for m, s in (self._ml_states or self._states).items()}}
+        fits = {JointType.RIGID: rigid, **{m: s.fit_now() for m, s in (self._ml_states or self._states).items()}}
         report = fits if not self._ml_states else {
-            "rigid": rigid, **{m: s.fit_now(with_error=False) for m, s in self._states.items()}}
+            JointType.RIGID: rigid, **{m: s.fit_now(with_error=False) for m, s in self._states.items()}}
         self._estimate = estimate_from_fits(fits, self._first_position, self.config.estimator.type_rule, self.type_prior,
                                             covariance=False, config=self.config.estimator,
                                             has_orientation=not self.position_only, report_fits=report,
                                             twist_prior=self.prior)
-        self._chosen = self._estimate.joint_type.value
+        self._chosen = self._estimate.joint_type
         self._since_selection = 0
         self._stale = False
 
     def _refresh_estimate(self) -> None:
         """The chosen model's latest twist, without re-running model selection."""
         self._stale = False
-        if self._chosen == "rigid":
+        if self._chosen == JointType.RIGID:
             return
         fit = self._states[self._chosen].fit_now(with_error=False)
         self._estimate = estimate_from_fits({self._chosen: fit}, self._first_position, "fixed",
@@ -370,11 +246,11 @@ class OnlineArticulationEstimator:
         """The latest normalised spatial twist of the selected model (cheap: for a control loop)."""
         if self._estimate is None:
             return None
-        if self._chosen == "rigid":
+        if self._chosen == JointType.RIGID:
             return np.zeros(6)
-        xi_world = _current_twist_world(self._states[self._chosen])
+        xi_world = self._states[self._chosen].twist_world()
         sign = np.sign(self._estimate.twist_world @ xi_world) or 1.0
-        return sign * xi_world / np.linalg.norm(xi_world[:3] if self._chosen == "revolute" else xi_world[3:])
+        return sign * xi_world / np.linalg.norm(xi_world[:3] if self._chosen == JointType.REVOLUTE else xi_world[3:])
 
     def estimate(self, covariance: bool = True) -> ArticulationEstimate | None:
         """The latest estimate (None before 3 measurements), with the marginal covariance of the twist."""
@@ -382,14 +258,9 @@ class OnlineArticulationEstimator:
             return None
         if self._stale:
             self._refresh_estimate()
-        if not covariance or self._estimate.joint_type.value == "rigid":
+        if not covariance or self._estimate.joint_type is JointType.RIGID:
             return self._estimate
-        state = self._states[self._estimate.joint_type.value]
+        state = self._states[self._estimate.joint_type]
         joint = state.isam.jointMarginalCovariance([ag.KEY_XI, ag.KEY_REF]).fullMatrix()
         return estimate_from_fits({state.model: state.fit_now(with_error=False)}, self._first_position, "fixed", None,
                                   probabilities=self._estimate.type_probabilities, joint_covariance=joint)
-
-
-def _current_twist_world(state: _ModelState) -> np.ndarray:
-    xi_ref, T_world_ref = state.twist_and_ref()
-    return T_world_ref.AdjointMap() @ xi_ref

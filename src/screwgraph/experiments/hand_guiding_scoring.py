@@ -12,7 +12,8 @@ import numpy as np
 
 from screwgraph import metrics
 from screwgraph.errors import ScrewgraphError
-from screwgraph.estimation.batch_estimator import EstimatorConfig, estimate_articulation
+from screwgraph.estimation.batch_estimator import estimate_articulation
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
 from screwgraph.experiments.baselines import sturm_estimate
 from screwgraph.noise_profile import MeasurementNoise

@@ -184,7 +184,7 @@ def evaluate_view(view: VisionView, network, config: VisionExperimentConfig) -> 
 
 def run_vision_experiment(config: VisionExperimentConfig, progress=None, network=None) -> dict:
     """Render the views, run the pipeline on each and summarise (see the module docstring)."""
-    from screwgraph.flow_training.flow_dataset import prefer_single_thread_rendering
+    from screwgraph.flow_training.random_front_views import prefer_single_thread_rendering
     from screwgraph.perception.affordance_prior import METHODS
     from screwgraph.perception.flow_network import load_flow_network
 

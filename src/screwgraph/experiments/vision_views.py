@@ -5,7 +5,7 @@ a full RGB-D frame (colour, depth with noise, the simulator's segmentation for t
 ground truth), the clicked pixel (the handle site's projection) and the front's true joint.
 
 Cabinets come from :func:`~screwgraph.world.cabinet.random_cabinet` exactly as the flow network's
-training data draws them (:func:`~screwgraph.flow_training.flow_dataset.generate_samples`: cabinet ``i`` of
+training data draws them (:func:`~screwgraph.flow_training.random_front_views.generate_samples`: cabinet ``i`` of
 stream ``seed`` from ``numpy.random.default_rng([seed, i])``), so a stream the network was not trained
 on (training used ``[train_seed, i]``, validation ``[train_seed + 10000, i]``; see
 :mod:`~screwgraph.flow_training.train_flow`) gives cabinets it never saw. The camera, the other fronts'
@@ -113,7 +113,7 @@ def generate_views(config: ViewConfig, progress=None):
             raise InputError(f"{config.max_cabinets} cabinets gave only {total - sum(needed.values())} of "
                              f"{total} views; check the view settings")
         rng = np.random.default_rng([config.seed, cabinet_index])
-        # The same draws as flow_dataset.generate_samples, so the cabinets follow the training distribution.
+        # The same draws as random_front_views.generate_samples, so the cabinets follow the training distribution.
         cabinet = random_cabinet(rng, yaw_deg=float(rng.uniform(-180.0, 180.0)),
                                  position_world_m=(float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), 0.0))
         wanted = [f for f in cabinet.fronts if needed[f.kind] > 0]
@@ -134,10 +134,10 @@ def generate_views(config: ViewConfig, progress=None):
 
 
 class _ColourRenderer:
-    """A :class:`~screwgraph.flow_training.flow_dataset.FrontViewRenderer` with a colour camera."""
+    """A :class:`~screwgraph.flow_training.random_front_views.FrontViewRenderer` with a colour camera."""
 
     def __init__(self, cabinet, config: ViewConfig):
-        from screwgraph.flow_training.flow_dataset import FrontViewRenderer
+        from screwgraph.flow_training.random_front_views import FrontViewRenderer
         from screwgraph.world.camera import CAMERA_NAME, SimCamera
 
         self.config = config

@@ -30,16 +30,10 @@ import numpy as np
 import torch
 
 from screwgraph.errors import InputError
-from screwgraph.flow_training.flow_dataset import (
-    KIND_NAMES,
-    FlowDatasetConfig,
-    generate_dataset_files,
-    generate_samples,
-    load_dataset,
-    prefer_single_thread_rendering,
-    stack_samples,
-)
+from screwgraph.flow_training.dataset_files import generate_dataset_files, load_dataset, stack_samples
+from screwgraph.flow_training.flow_dataset import KIND_NAMES, FlowDatasetConfig
 from screwgraph.flow_training.flow_loss import flow_loss
+from screwgraph.flow_training.random_front_views import generate_samples, prefer_single_thread_rendering
 from screwgraph.perception.articulation_flow import MOVING_FLOW_MIN, normalise_points
 from screwgraph.perception.flow_network import (
     FlowNetwork,

@@ -11,8 +11,13 @@ The pipeline of the paper's "Initialization" section (all of it in one call:
    (:mod:`~screwgraph.flow_training.ground_truth_flow` computes the true flow in the simulator, for training
    and tests).
 4. :mod:`~screwgraph.perception.affordance_prior`: a twist prior ``xi_tilde`` with a covariance is fitted
-   to the points and their flow (the paper's two-plane method, or a robust linear screw fit) and handed
-   to the estimator as a :class:`~screwgraph.estimation.factors.affordance_factor.TwistPrior`.
+   to the points and their flow and handed to the estimator as a
+   :class:`~screwgraph.estimation.factors.affordance_factor.TwistPrior`. The fit's input is
+   :mod:`~screwgraph.perception.flow_fit_problem`; its methods are the paper's two-plane method
+   (:mod:`~screwgraph.perception.two_plane_fit`) and a robust linear screw fit
+   (:mod:`~screwgraph.perception.linear_screw_fit`, on the rigid velocity field of
+   :mod:`~screwgraph.perception.rigid_flow_field`); :mod:`~screwgraph.perception.twist_covariance` gives
+   the covariance.
 
 Every perception failure (a click off the image or on the floor, no depth, an empty mask, too few points)
 raises :class:`PerceptionError`, so that a caller can report it in one line and run without a prior.

@@ -8,8 +8,7 @@ Usage::
 
 The vision prior's matrix products are small (a few thousand points), and OpenBLAS hands each to its
 worker threads: when another process keeps a core busy, every product then waits for a thread on that
-core (measured on this 2-core machine: the mask took 82 ms with numpy's default two BLAS threads and
-39 ms with one). ``OPENBLAS_NUM_THREADS=1`` does the same, but only when set before numpy is imported;
+core (the measurement is in docs/design-measurements.md). ``OPENBLAS_NUM_THREADS=1`` does the same, but only when set before numpy is imported;
 this works afterwards, through the libraries' own entry points (found in ``/proc/self/maps``, so on
 Linux; elsewhere nothing is changed).
 """

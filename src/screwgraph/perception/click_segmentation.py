@@ -13,8 +13,7 @@ Backends (:data:`BACKENDS`):
   click, bounded by depth steps and by the dark colour grooves of the gaps between fronts, with holes
   filled and the handle added; see :mod:`~screwgraph.perception.plane_region`. The region growing runs
   on a crop around the click that grows until the mask keeps clear of its sides, which gives the whole
-  image's mask at a fraction of the cost (27-38 ms per mask on the default scene on one core); see
-  :mod:`~screwgraph.perception.segmentation_crop`.
+  image's mask at a fraction of the cost; see :mod:`~screwgraph.perception.segmentation_crop`.
 * ``oracle``: the pixels with the clicked pixel's id in ``frame.segmentation`` (a simulator's body ids).
 * ``sam``: Segment Anything with a local checkpoint; needs the ``segment_anything`` package, never
   downloads anything; see :mod:`~screwgraph.perception.sam_backend`.

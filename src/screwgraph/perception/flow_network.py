@@ -135,8 +135,7 @@ class FlowNetwork(nn.Module):
 
         Each cloud is normalised on its own and the network treats the samples of a batch independently
         (batch norm runs on its running statistics in evaluation mode), so the result equals calling
-        :meth:`predict_flow` on each cloud; one pass over four 512-point clouds took 24 ms of CPU on this
-        machine, four passes 38 ms. ``contexts_cam``: for a network with ``part_indicator``, one cloud of
+        :meth:`predict_flow` on each cloud, at less cost than one pass per cloud. ``contexts_cam``: for a network with ``part_indicator``, one cloud of
         context points per part cloud (all of one size), normalised together with it and marked as context;
         only the part points' flow is returned. Raises ``InputError`` for clouds of different sizes, of
         more than ``NETWORK_POINTS`` or fewer than 16 points (part and context together).

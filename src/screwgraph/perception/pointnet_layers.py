@@ -29,8 +29,8 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Indices (B, m) of ``m`` points of ``xyz`` (B, N, 3) spread by farthest point sampling.
 
     Starts from the point farthest from the centroid, so the result is deterministic. The loop runs in
-    numpy on CPU tensors (the same float32 arithmetic as torch, the same indices; each of its ``m`` steps
-    costs a third of torch's per-call overhead, which made sampling 40 % of a 512-point forward pass).
+    numpy on CPU tensors (the same float32 arithmetic as torch, the same indices): each of its ``m`` steps
+    is a few tiny operations, for which torch's per-call overhead dominates (see docs/design-measurements.md).
     """
     b, n, _ = xyz.shape
     if m >= n:

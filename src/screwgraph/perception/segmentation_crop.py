@@ -5,8 +5,7 @@ scanning a few image rows and columns through the click's foot on that plane (:f
 and runs the region growing of :mod:`~screwgraph.perception.plane_region` on that crop
 (:func:`_grow_in_crop`). Where the mask comes within a guard band of a side of the crop that is not the
 image's edge, that side moves out and the crop is processed again, so the mask is the one the whole
-image would give, at a fraction of the cost (27-38 ms per mask on the default scene on one core of
-this machine, against 150-250 ms for the whole image).
+image would give, at a fraction of the cost (measured in docs/design-measurements.md).
 
 ``cfg`` is a :class:`~screwgraph.perception.click_segmentation.GeometricSegmentationConfig`.
 """

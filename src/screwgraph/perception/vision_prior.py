@@ -19,23 +19,20 @@ The stages, each timed (:attr:`VisionPrior.timings_s`, seconds of wall time):
    subsets (seeded) of ``subset_points`` each drawn from them: by default 4 of
    :data:`~screwgraph.perception.flow_network.NETWORK_POINTS` = 512, the number every training sample
    of the network had (``FlowDatasetConfig.n_points``), so each pass sees a cloud like those it was
-   trained on, and at most 2,048 points go to the network (a mask has 7,000-33,000 on the default
-   scene). A part with fewer points gets fewer subsets (at least one, of all its points). A network
-   trained with context (``network.context_points`` > 0, the committed one: 128) gets that many of
+   trained on, and at most ``n_subsets * subset_points`` points go to the network (a mask has many
+   thousands). A part with fewer points gets fewer subsets (at least one, of all its points). A network
+   trained with context (``network.context_points`` > 0, as the committed one is) gets that many of
    each subset's points from the ring of pixels around the mask
    (:func:`~screwgraph.perception.point_cloud.context_ring`, as wide as in training), drawn at random,
    and the rest from the mask; only the mask points' flow is kept (``points_cam``, ``flow_cam``). With
    no ring pixels (a mask that fills its surroundings) every point comes from the mask;
 4. ``network``: the articulation flow of each subset, camera frame, in one batch
    (:meth:`~screwgraph.perception.flow_network.FlowNetwork.predict_flow_batch`), on one torch thread
-   (:data:`NETWORK_THREADS`): the network's operations on 512 points are too small to gain from more,
-   and while another process kept one of this machine's two cores busy, two threads took 0.52 s per
-   512-point pass against 0.01 s for one. Why several subsets: measured on the default scene's drawer,
-   left door and top flap and four seeded full-system drawers (the arm out of the view, 40 subset seeds
-   each), the default two-plane fit to one subset's flow called a drawer a hinge in 3 of 200 draws and
-   the left door a slide in 1 of 40; fitted to four subsets' flow, in none, and the median axis errors
-   fell (drawers from 2.8-4.2 to 2.5-3.4 deg, the door from 2.2 to 1.1, the flap from 3.0 to 1.1; the
-   linear fit: drawers 5 of 200 wrong with one subset, 0 with four), for about 45 ms more;
+   (:data:`NETWORK_THREADS`): the network's operations on 512 points are too small to gain from more, and
+   a second thread waits whenever another process keeps the other core busy. Why several subsets: the fit
+   to one subset's flow now and then gets the joint type wrong, and the fit to four subsets' flow did not
+   in the runs measured, with smaller axis errors, for a few tens of milliseconds more (the numbers are in
+   docs/design-measurements.md);
 5. ``fit``: the twist prior with its covariance
    (:func:`~screwgraph.perception.affordance_prior.prior_from_flow`, its default method unless one is
    given), moved into the world frame with ``T_world_cam``.

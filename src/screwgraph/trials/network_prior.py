@@ -11,20 +11,15 @@ the clicked part goes to the flow network, whose flow gives the starting guess o
 which the target's handle site (the middle of the bar) projects, or the pixel given in
 ``TrialConfig.click_uv``.
 
-**The arm is in the way at home.** Measured on the default scene (``DEFAULT_SCENE``, default camera):
-with the iiwa in its home posture, whose gripper points at the cabinet, the arm hides 48 % of the right
-door's pixels (``front_b``: 8,466 of 16,132 visible) and 6 % of the top flap's (``front_d``), and on
-seeded full-system cabinets 1-11 % of an upper-right target; no handle itself is hidden. A half-hidden
-door is a different shape for the network (at home, ``front_b``'s prior had the right type in 0 of 5
-subset seeds with the two-plane fit and 3 of 5 with the linear one; turned away, 5 of 5 with either).
-Capturing "before the arm moves in" does not help, since the arm starts at home. So the robot first
-turns out of the view, as a real robot does before a snapshot: joint 1 turns to -90 deg
-(:data:`LOOK_AWAY_Q_RAD`, the arm swings to its right, away from the camera, which stands behind it on
-the left), the camera captures, and the arm turns back home, so that the approach starts from where it
-starts with every other prior. Turned away, only the base and the shoulder remain in the image's lower
-right corner, and every front of the default scene and of 12 seeded full-system cabinets is fully
-visible. The motion uses the approach's joint-space law and speeds (half the datasheet's) and takes 6.4
-s of simulated time, there and back; it is reported as ``observe_sim_s`` and is part of the trial's
+**The arm is in the way at home.** In its home posture the iiwa's gripper points at the cabinet, so the
+arm hides part of some fronts from the camera, and a half-hidden door is a different shape for the network
+(how much, and what it did to the prior, is in docs/design-measurements.md). Capturing "before the arm
+moves in" does not help, since the arm starts at home. So the robot first turns out of the view, as a real
+robot does before a snapshot: joint 1 turns to -90 deg (:data:`LOOK_AWAY_Q_RAD`, the arm swings to its
+right, away from the camera, which stands behind it on the left), the camera captures, and the arm turns
+back home, so that the approach starts from where it starts with every other prior. Turned away, only the
+base and the shoulder remain in the image's lower right corner. The motion uses the approach's joint-space
+law and speeds (half the datasheet's); its simulated time, there and back, is reported as ``observe_sim_s`` and is part of the trial's
 ``sim_time_s``, not of its ``time_limit_s`` (which starts with the approach). With
 ``TrialConfig.clear_view = False`` the camera captures at home instead, for comparison.
 """
@@ -41,12 +36,13 @@ from screwgraph.control.prior_source import PriorGuess
 from screwgraph.perception.point_cloud import project_points_world
 from screwgraph.perception.vision_prior import VisionPrior, vision_prior
 from screwgraph.robot_interface import RGBDFrame
-from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
+from screwgraph.robots.iiwa14 import HOME_Q_RAD
 from screwgraph.screw import (
     JointType,
     closest_point_on_axis,
     screw_parameters_from_twist,
 )
+from screwgraph.trials.joint_limit_watch import JointLimitWatch
 from screwgraph.trials.trial_pictures import axis_error_deg
 
 #: The posture the arm turns to before the camera captures: home with joint 1 at -90 deg.
@@ -66,9 +62,7 @@ class Observation:
     guess: PriorGuess
     record: dict
     events: list  # (t, what): the observation's steps, simulated seconds
-    limit_violations: int  # control cycles of the look-away motion with a joint beyond its range
-    velocity_violations: int  # ... with a joint (or its set point) faster than the datasheet
-    max_speed_fraction: float
+    joint_limits: JointLimitWatch  # of the look-away motion and back
 
 
 def clicked_part(model, frame: RGBDFrame, click_uv) -> str | None:
@@ -95,10 +89,9 @@ class _Motion:
     def __init__(self, world, config, on_frame: Callable | None, t0: float):
         self.world, self.robot, self.dt = world, world.robot, config.controller.dt_s
         self.max_velocity = config.controller.ik.max_velocity_rad_s
-        self.frame_every = max(1, round(config.controller.control_rate_hz / config.frame_rate_hz))
+        self.frame_every = config.frame_every
         self.on_frame, self.t0, self.cycles = on_frame, t0, 0
-        self.limit_violations = self.velocity_violations = 0
-        self.max_speed_fraction = 0.0
+        self.joint_limits = JointLimitWatch()
 
     def move_to(self, q_goal: np.ndarray) -> None:
         move = JointMove(self.robot.joint_positions(), q_goal, self.max_velocity, self.robot.time_s())
@@ -118,12 +111,7 @@ class _Motion:
 
     def _watch(self, q_cmd: np.ndarray, q_prev: np.ndarray) -> None:
         q, qdot = self.robot.joint_positions(), self.robot.joint_velocities()
-        if np.any(q < JOINT_LIMITS.lower_rad) or np.any(q > JOINT_LIMITS.upper_rad):
-            self.limit_violations += 1
-        fraction = max(float(np.max(np.abs(qdot) / JOINT_LIMITS.velocity_rad_s)),
-                       float(np.max(np.abs(q_cmd - q_prev) / self.dt / JOINT_LIMITS.velocity_rad_s)))
-        self.max_speed_fraction = max(self.max_speed_fraction, fraction)
-        self.velocity_violations += int(fraction > 1.0)
+        self.joint_limits.observe(q, qdot, q_cmd, q_prev, self.dt)
         self.cycles += 1
         if self.on_frame is not None and self.cycles % self.frame_every == 0:
             self.on_frame(self.world, self.robot.time_s() - self.t0)
@@ -196,8 +184,7 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
         "observe_sim_s": float(observe_sim_s),
         "failure": vision.failure,
     }
-    return Observation(frame, click, vision, guess, record, events, motion.limit_violations,
-                       motion.velocity_violations, motion.max_speed_fraction)
+    return Observation(frame, click, vision, guess, record, events, motion.joint_limits)
 
 
 def vision_summary(record: dict) -> str:

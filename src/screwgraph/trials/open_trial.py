@@ -38,18 +38,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.prior_source import make_prior
 from screwgraph.control.robot_kinematics import RobotKinematics
-from screwgraph.estimation.batch_estimator import EstimatorConfig
+from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.online_estimator import (
     OnlineArticulationEstimator,
     OnlineConfig,
 )
+from screwgraph.trials.joint_limit_watch import JointLimitWatch
 from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.trials.trial_result import FAILURES, TrialResult
 from screwgraph.trials.trial_scene import trial_scene
@@ -68,9 +69,7 @@ __all__ = ["FAILURES", "TrialConfig", "TrialResult", "estimated_opening", "run_t
 class _NoCameraStep:
     """What a trial without the network prior's camera step adds to the counts: nothing."""
 
-    limit_violations: int = 0
-    velocity_violations: int = 0
-    max_speed_fraction: float = 0.0
+    joint_limits: JointLimitWatch = field(default_factory=JointLimitWatch)
     events: tuple = ()
 
 
@@ -116,7 +115,6 @@ def run_trial(config: TrialConfig = TrialConfig(),
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
                                        estimator, guess, config.controller)
         scorer = TrialScorer(world, front, config)
-        frame_every = max(1, round(config.controller.control_rate_hz / config.frame_rate_hz))
         t_start, cycles = world.robot.time_s(), 0
         while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:
             q_prev, n_logged = controller.q_cmd, len(controller.history)
@@ -125,7 +123,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
             if scorer.truth_known and len(controller.history) > n_logged:
                 controller.history[-1]["opened"] = world.front_opening(front)
             cycles += 1
-            if on_frame is not None and cycles % frame_every == 0:
+            if on_frame is not None and cycles % config.frame_every == 0:
                 on_frame(world, world.robot.time_s() - t_trial0)
             if scorer.slipped or scorer.grasp_lost:
                 break
@@ -143,6 +141,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
         world.close()
     # The camera step's motions (turning out of the view and back) are watched like the opening's.
     seen = observation if observation is not None else _NoCameraStep()
+    joint_limits = scorer.joint_limits.merged(seen.joint_limits)
     reached = opened >= target
     success = reached and not (scorer.slipped or scorer.grasp_lost)
     failure = None
@@ -162,9 +161,8 @@ def run_trial(config: TrialConfig = TrialConfig(),
         truth_twist_world=None if truth is None else [float(v) for v in truth.twist_world],
         joint_type_est=None if estimate is None else estimate.joint_type.value,
         tangent_similarity=final_tangent_similarity(estimate, truth, target), slipped=scorer.slipped,
-        grasp_lost=scorer.grasp_lost, limit_violations=scorer.limit_violations + seen.limit_violations,
-        velocity_violations=scorer.velocity_violations + seen.velocity_violations,
-        max_speed_fraction=max(scorer.max_speed_fraction, seen.max_speed_fraction),
+        grasp_lost=scorer.grasp_lost, limit_violations=joint_limits.limit_violations,
+        velocity_violations=joint_limits.velocity_violations, max_speed_fraction=joint_limits.max_speed_fraction,
         sim_time_s=float(sim_time), wall_time_s=time.perf_counter() - wall_start, failure=failure,
         prior=config.prior, prior_type=None if guess.joint_type is None else guess.joint_type.value,
         prior_wrong=guess.wrong_type, prior_description=guess.description, seed=int(config.seed),

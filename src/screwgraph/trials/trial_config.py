@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from screwgraph.control.opening_controller import OpeningConfig
+from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_SOURCES
 from screwgraph.errors import InputError
 from screwgraph.noise_profile import MeasurementNoise
@@ -160,6 +160,11 @@ class TrialConfig:
                     from None
             for name, value in zip(("x", "y", "z", "yaw_deg"), (x, y, z, yaw)):
                 check_finite("object_pose", name, value)
+
+    @property
+    def frame_every(self) -> int:
+        """Control cycles between two ``on_frame`` calls: ``frame_rate_hz`` in whole cycles, at least one."""
+        return max(1, round(self.controller.control_rate_hz / self.frame_rate_hz))
 
     @property
     def object_name(self) -> str | None:

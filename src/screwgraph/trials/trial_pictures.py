@@ -16,6 +16,7 @@ import numpy as np
 
 from screwgraph.errors import InputError
 from screwgraph.metrics import axis_angle_error
+from screwgraph.screw import JointType
 
 
 def write_gif(frames: list[np.ndarray], path: str | Path, fps: float = 15.0) -> Path:
@@ -60,12 +61,15 @@ def plot_estimate_history(history: list[dict], truth_twist_world, joint_type_tru
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     t = np.array([h["t"] for h in history]) if history else np.zeros(0)
     ax = axes[0]
-    for name, colour in (("revolute", "tab:blue"), ("prismatic", "tab:orange"), ("rigid", "tab:gray")):
+    # The history is the trial's JSON record, so its joint types are the JointType values (strings).
+    colours = {JointType.REVOLUTE.value: "tab:blue", JointType.PRISMATIC.value: "tab:orange",
+               JointType.RIGID.value: "tab:gray"}
+    for name, colour in colours.items():
         p = [(h.get("type_probabilities") or {}).get(name, np.nan) for h in history]
         ax.plot(t, p, color=colour, label=f"P({name})")
     chosen = [h["joint_type"] for h in history]
-    ax.scatter(t, [1.05] * len(t), c=["tab:blue" if c == "revolute" else "tab:orange" if c == "prismatic"
-                                      else "tab:gray" for c in chosen], s=6, marker="s", label="chosen type")
+    ax.scatter(t, [1.05] * len(t), c=[colours.get(c, "tab:gray") for c in chosen], s=6, marker="s",
+               label="chosen type")
     ax.set_ylim(-0.05, 1.12)
     ax.set_ylabel("probability")
     ax.legend(loc="lower right", fontsize=8, ncol=2)

@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import replace
 
 from screwgraph.trials.trial_config import TrialConfig
+from screwgraph.world.front_lookup import ObjectFront
 from screwgraph.world.object_placement import place_object_in_reach
-from screwgraph.world.scene import ObjectPlacement, SceneDescription
-from screwgraph.world.sim_world import ObjectFront, T_world_base_of
+from screwgraph.world.scene import ObjectPlacement, SceneDescription, T_world_base_of
 
 
 def trial_scene(config: TrialConfig) -> tuple[SceneDescription, tuple[ObjectFront, ...], ObjectPlacement | None]:

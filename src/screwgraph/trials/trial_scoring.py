@@ -19,8 +19,8 @@ import numpy as np
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.opening_schedule import measured_progress
 from screwgraph.metrics import tangent_similarity
-from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.screw import JointType
+from screwgraph.trials.joint_limit_watch import JointLimitWatch
 from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.world.sim_world import SimWorld
 
@@ -63,8 +63,7 @@ class TrialScorer:
         self.world, self.front, self.config = world, front, config
         self.truth_known = world.front_joint_type(front) is not None
         self.poses_world: list[np.ndarray] = []  # measured grasp poses while opening (for an unknown joint)
-        self.limit_violations = self.velocity_violations = 0
-        self.max_speed_fraction = 0.0
+        self.joint_limits = JointLimitWatch()
         self.opened = 0.0
         self.slipped = self.grasp_lost = False
         self._distance0: float | None = None
@@ -73,12 +72,7 @@ class TrialScorer:
     def update(self, controller: OpeningController, q_cmd_prev: np.ndarray) -> None:
         robot, dt = self.world.robot, controller.config.dt_s
         q, qdot = robot.joint_positions(), robot.joint_velocities()
-        if np.any(q < JOINT_LIMITS.lower_rad) or np.any(q > JOINT_LIMITS.upper_rad):
-            self.limit_violations += 1
-        fraction = max(float(np.max(np.abs(qdot) / JOINT_LIMITS.velocity_rad_s)),
-                       float(np.max(np.abs(controller.q_cmd - q_cmd_prev) / dt / JOINT_LIMITS.velocity_rad_s)))
-        self.max_speed_fraction = max(self.max_speed_fraction, fraction)
-        self.velocity_violations += int(fraction > 1.0)
+        self.joint_limits.observe(q, qdot, controller.q_cmd, q_cmd_prev, dt)
         if self.truth_known:
             self.opened = max(self.opened, self.world.front_opening(self.front))
         elif controller.phase == "open":

@@ -1,7 +1,8 @@
 """Geometry of a model's movable parts: the handle site's frame, the part's geoms, which way a joint opens.
 
 Works on any compiled MjModel with fresh kinematics (a scene, or a bring-your-own object file on its
-own); :mod:`screwgraph.world.sim_world` and :mod:`screwgraph.world.object_placement` use it.
+own); :mod:`screwgraph.world.front_lookup`, :mod:`screwgraph.world.front_truth` and
+:mod:`screwgraph.world.object_placement` use it.
 """
 
 from __future__ import annotations

@@ -109,6 +109,15 @@ class SceneDescription:
         raise InputError(f"unknown front {front_name!r}; fronts in the scene: {', '.join(self.front_names())}")
 
 
+def T_world_base_of(desc: SceneDescription) -> np.ndarray:
+    """Pose of the robot base in the world (from the scene description)."""
+    yaw = math.radians(desc.robot_base_yaw_deg)
+    T = np.eye(4)
+    T[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = desc.robot_base_position_world_m
+    return T
+
+
 def _default_cabinet() -> CabinetSpec:
     door = dict(width_m=0.4, height_m=0.35)
     return CabinetSpec(

@@ -27,10 +27,11 @@ import gtsam
 import numpy as np
 
 from screwgraph.estimation.joint_parameters import twist_and_jacobian
+from screwgraph.screw import JointType
 
 
 def articulation_error(
-    model: str, this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None
+    model: JointType, this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None
 ) -> np.ndarray:
     """Error function of the articulation factor, keys ``(joint parameters, theta, T_world_B, T_world_A)``.
 
@@ -43,7 +44,7 @@ def articulation_error(
     T_world_b = values.atPose3(key_b)
     T_world_a = values.atPose3(key_a)
     e = _articulation_residual(xi, theta, T_world_b, T_world_a, jacobians)
-    if jacobians is not None and model != "screw":
+    if jacobians is not None and model != JointType.SCREW:
         jacobians[0] = jacobians[0] @ d_xi
     return e
 
@@ -64,7 +65,7 @@ def _articulation_residual(xi, theta, T_world_b, T_world_a, jacobians) -> np.nda
 
 
 def articulation_factor(
-    key_xi: int, key_theta: int, key_b: int, key_a: int, noise: gtsam.noiseModel.Base, model: str = "screw"
+    key_xi: int, key_theta: int, key_b: int, key_a: int, noise: gtsam.noiseModel.Base, model: JointType = JointType.SCREW
 ) -> gtsam.CustomFactor:
     """The articulation factor between the joint parameters, one angle, the reference pose and one part pose.
 
