@@ -18,7 +18,9 @@ import pytest
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.errors import InputError
 from screwgraph.screw import JointType, point_velocity
-from screwgraph.trials.open_trial import TrialConfig, TrialResult, run_trial
+from screwgraph.trials.open_trial import run_trial
+from screwgraph.trials.trial_config import TrialConfig
+from screwgraph.trials.trial_result import TrialResult
 from screwgraph.world.cabinet import FrontSpec
 from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 from screwgraph.world.sim_world import SimWorld

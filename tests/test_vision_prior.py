@@ -26,7 +26,10 @@ from screwgraph.trials.network_prior import (  # noqa: E402
     compare_with_truth,
     handle_click,
 )
-from screwgraph.trials.open_trial import TrialConfig, run_trial  # noqa: E402
+from screwgraph.trials.open_trial import run_trial
+from screwgraph.trials.trial_config import TrialConfig
+
+# noqa: E402
 from screwgraph.world.camera import SimCamera  # noqa: E402
 from screwgraph.world.scene import DEFAULT_SCENE, build_scene  # noqa: E402
 from screwgraph.world.sim_world import SimWorld  # noqa: E402

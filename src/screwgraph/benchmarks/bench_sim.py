@@ -28,7 +28,8 @@ def pin_to_one_core() -> int | None:
 
 
 def bench_sim(prior: str = "none", seed: int = 0) -> list[dict]:
-    from screwgraph.trials.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
     from screwgraph.world.scene import DEFAULT_SCENE
 
     rows = []

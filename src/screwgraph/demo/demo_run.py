@@ -55,12 +55,13 @@ def front_under_click(scene, click_uv) -> str | None:
 def run_demo(front: str | None = None, click_uv=None, out: str | Path = DEFAULT_OUT, video: str | None = None,
              seed: int = 0, time_limit_s: float = 30.0, progress=None):
     """Run the demo and write its files; returns the summary (as written to ``summary.json``) and the
-    :class:`~screwgraph.trials.open_trial.TrialResult`.
+    :class:`~screwgraph.trials.trial_result.TrialResult`.
 
     ``front``: the front to open (default :data:`DEFAULT_FRONT`, or with ``click_uv`` the front under the
     click; a click on none of them opens the default front, without a prior if the click gives none).
     """
-    from screwgraph.trials.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
     from screwgraph.world.scene import DEFAULT_SCENE
 
     wall_start = time.perf_counter()

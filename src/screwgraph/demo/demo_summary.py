@@ -14,7 +14,7 @@ import numpy as np
 
 
 def demo_summary(result, trial_wall_s: float, files: dict, out: Path) -> dict:
-    """The summary of a demo's :class:`~screwgraph.trials.open_trial.TrialResult`, still without ``wall_time_s``.
+    """The summary of a demo's :class:`~screwgraph.trials.trial_result.TrialResult`, still without ``wall_time_s``.
 
     ``files`` (the pictures written so far) gains the paths of the two summaries in ``out``.
     """

@@ -95,7 +95,8 @@ def _handle_position_world(scene: SceneDescription, front: str) -> np.ndarray:
 def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS, progress=None,
                     placement: str = "side") -> dict:
     """Run the trials; returns the JSON-ready results (per-trial records and the summary)."""
-    from screwgraph.trials.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
 
     records = []
     for i in range(trials):

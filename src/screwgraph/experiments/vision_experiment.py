@@ -47,17 +47,11 @@ import numpy as np
 from screwgraph.errors import InputError
 from screwgraph.experiments.vision_metrics import flow_score, score_prior
 from screwgraph.experiments.vision_report import (
-    TARGET_MEDIAN_AXIS_DEG,
-    TARGET_TYPE_ACCURACY,
     markdown,
     plot,
 )
 from screwgraph.experiments.vision_tables import (
-    GROUPS,
-    LOOK_ALIKES,
     better_method,
-    look_alike_table,
-    summarise,
     summary_tables,
 )
 from screwgraph.experiments.vision_views import (
@@ -68,10 +62,8 @@ from screwgraph.experiments.vision_views import (
 )
 from screwgraph.flow_training.flow_dataset import KIND_NAMES
 
-__all__ = ["GROUPS", "LOOK_ALIKES", "MASKS", "TARGET_MEDIAN_AXIS_DEG", "TARGET_TYPE_ACCURACY",
-           "VisionExperimentConfig", "better_method", "check_unseen_seed", "evaluate_view", "look_alike_table",
-           "markdown", "plot", "run_from_args", "run_vision_experiment", "summarise", "summary_tables",
-           "true_flow_of_points", "view_group"]
+__all__ = ["MASKS", "VisionExperimentConfig", "check_unseen_seed", "evaluate_view", "run_from_args",
+           "run_vision_experiment", "true_flow_of_points", "view_group"]
 
 MASKS = ("geometric", "oracle")
 

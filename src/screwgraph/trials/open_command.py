@@ -87,7 +87,7 @@ def parse_click(text: str | None) -> tuple[float, float] | None:
 
 
 def trial_config_from_args(args):
-    from screwgraph.trials.open_trial import TrialConfig
+    from screwgraph.trials.trial_config import TrialConfig
     from screwgraph.world.scene import DEFAULT_SCENE
     from screwgraph.world.scene_io import load_scene
 

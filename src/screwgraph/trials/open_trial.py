@@ -1,7 +1,8 @@
 """The paper's full-system experiment (Sec. V-C) in simulation: grasp a handle and open the front in closed loop.
 
 Usage:
-    from screwgraph.trials.open_trial import TrialConfig, run_trial
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
     result = run_trial(TrialConfig(front="front_a", prior="wrong", seed=0))
     print(result.success, result.opened, result.unit, result.failure)
     result = run_trial(TrialConfig(object_file="examples/objects/door.xml", handle_site="handle",
@@ -52,7 +53,7 @@ from screwgraph.estimation.online_estimator import (
 )
 from screwgraph.trials.joint_limit_watch import JointLimitWatch
 from screwgraph.trials.trial_config import TrialConfig
-from screwgraph.trials.trial_result import FAILURES, TrialResult
+from screwgraph.trials.trial_result import TrialResult
 from screwgraph.trials.trial_scene import trial_scene
 from screwgraph.trials.trial_scoring import (
     TrialScorer,
@@ -62,7 +63,7 @@ from screwgraph.trials.trial_scoring import (
 )
 from screwgraph.world.sim_world import SimWorld
 
-__all__ = ["FAILURES", "TrialConfig", "TrialResult", "estimated_opening", "run_trial", "trial_scene", "trial_target"]
+__all__ = ["run_trial"]
 
 
 @dataclass(frozen=True)
