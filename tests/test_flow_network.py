@@ -17,7 +17,9 @@ from screwgraph.flow_training.dataset_files import load_dataset, save_dataset, s
 from screwgraph.flow_training.flow_dataset import KIND_NAMES, FlowDatasetConfig  # noqa: E402
 from screwgraph.flow_training.random_front_views import FrontViewRenderer, generate_samples  # noqa: E402
 from screwgraph.perception.articulation_flow import normalise_points  # noqa: E402
-from screwgraph.world.cabinet import CabinetSpec, FrontSpec  # noqa: E402
+from screwgraph.world.cabinet import CabinetSpec, FrontSpec
+
+  # noqa: E402
 
 needs_torch = pytest.mark.skipif(importlib.util.find_spec("torch") is None,
                                  reason="PyTorch is not installed (pip install torch==2.13.0, the CPU wheel)")

@@ -41,8 +41,11 @@ from screwgraph.perception.point_cloud import (  # noqa: E402
     transform_points,
 )
 from screwgraph.screw import point_velocity, screw_parameters_from_twist  # noqa: E402
-from screwgraph.world.cabinet import CabinetSpec, FrontSpec, front_joint_truth  # noqa: E402
+from screwgraph.world.cabinet import CabinetSpec, FrontSpec
+
+# noqa: E402
 from screwgraph.world.camera import SimCamera  # noqa: E402
+from screwgraph.world.front_truth import front_joint_truth
 from screwgraph.world.scene import (  # noqa: E402
     DEFAULT_SCENE,
     CameraPlacement,

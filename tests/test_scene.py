@@ -13,14 +13,9 @@ import pytest  # noqa: E402
 
 from screwgraph.errors import InputError  # noqa: E402
 from screwgraph.screw import JointType  # noqa: E402
-from screwgraph.world.cabinet import (  # noqa: E402
-    FRONT_KINDS,
-    CabinetSpec,
-    FrontSpec,
-    front_joint_truth,
-    random_cabinet,
-)
+from screwgraph.world.cabinet import FRONT_KINDS, CabinetSpec, FrontSpec, random_cabinet
 from screwgraph.world.camera import SimCamera, intrinsics_from_fovy, segment_ids  # noqa: E402
+from screwgraph.world.front_truth import front_joint_truth
 from screwgraph.world.objects import add_object_file, find_joint, find_site  # noqa: E402
 from screwgraph.world.scene import (  # noqa: E402
     DEFAULT_SCENE,

@@ -157,7 +157,7 @@ class _ColourRenderer:
         import mujoco
 
         from screwgraph.perception.point_cloud import pixel_of, project_points_world
-        from screwgraph.world.cabinet import front_joint_truth
+        from screwgraph.world.front_truth import front_joint_truth
 
         base, cfg, dcfg = self._base, self.config, self._dataset_config
         model, data = base.model, base.data

@@ -5,7 +5,7 @@ point of the moving part under a small opening increment ``d theta``, divided by
 velocity ``v + omega x p`` under the joint's twist. As in Flowbot3D, the flow of a part is normalised so
 that its largest vector has length 1, which keeps the ratios between points: a door's flow grows linearly
 from 0 at the hinge to 1 at the far edge, which is what locates the hinge. Directions are the opening
-direction (``+theta`` of :func:`~screwgraph.world.cabinet.front_joint_truth`).
+direction (``+theta`` of :func:`~screwgraph.world.front_truth.front_joint_truth`).
 
 The training data of a flow network and the tests of :mod:`~screwgraph.perception.affordance_prior` use
 :func:`front_flow_in_frame`; :func:`flow_by_moving_the_joint` is the same flow measured by moving the
@@ -27,7 +27,7 @@ from screwgraph.perception.articulation_flow import (
 from screwgraph.perception.point_cloud import masked_cloud
 from screwgraph.robot_interface import RGBDFrame
 from screwgraph.screw import JointType
-from screwgraph.world.cabinet import front_joint_truth
+from screwgraph.world.front_truth import front_joint_truth
 
 
 def normalise_flow(flow: np.ndarray) -> np.ndarray:

@@ -134,7 +134,7 @@ class FrontViewRenderer:
         (default: closed or partly open at random); None when the front is (nearly) out of sight."""
         import mujoco
 
-        from screwgraph.world.cabinet import front_joint_truth
+        from screwgraph.world.front_truth import front_joint_truth
 
         cfg = self.config
         fronts = self.cabinet.fronts

@@ -8,8 +8,8 @@ The pipeline of the paper's "Initialization" section (all of it in one call:
    segmentation, or ``sam`` with a local Segment Anything checkpoint).
 2. :mod:`~screwgraph.perception.point_cloud`: the masked depth pixels become points in the camera frame.
 3. :mod:`~screwgraph.perception.flow_network` predicts each point's articulation flow in the camera frame
-   (:mod:`~screwgraph.flow_training.ground_truth_flow` computes the true flow in the simulator, for training
-   and tests).
+   (:mod:`~screwgraph.perception.articulation_flow` defines it; the true flow, for training and tests, is
+   computed in the simulator by :mod:`~screwgraph.flow_training.ground_truth_flow`).
 4. :mod:`~screwgraph.perception.affordance_prior`: a twist prior ``xi_tilde`` with a covariance is fitted
    to the points and their flow and handed to the estimator as a
    :class:`~screwgraph.estimation.factors.affordance_factor.TwistPrior`. The fit's input is
@@ -21,7 +21,8 @@ The pipeline of the paper's "Initialization" section (all of it in one call:
 
 Every perception failure (a click off the image or on the floor, no depth, an empty mask, too few points)
 raises :class:`PerceptionError`, so that a caller can report it in one line and run without a prior.
-This package does not import the simulator, except :mod:`~screwgraph.flow_training.ground_truth_flow`.
+Nothing here imports the simulator or the training code (pyproject's import contracts), so the same code
+runs on a real camera's frames.
 """
 
 from __future__ import annotations

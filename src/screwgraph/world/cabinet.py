@@ -20,8 +20,8 @@ someone facing the cabinet. ``yaw_deg`` is the world yaw of that x axis: a cabin
 
 Joint sign: every front's joint is 0 when closed and increases as it opens (towards the viewer, or
 sideways for a slider), within ``[0, open_limit]`` (radians for hinged fronts, metres for sliding ones).
-:func:`front_joint_truth` returns the axis in the world frame with the same sign: rotating the front by
-``+theta`` about ``axis_direction_world`` through ``axis_point_world`` opens it.
+:func:`~screwgraph.world.front_truth.front_joint_truth` returns the axis in the world frame with the same sign:
+rotating the front by ``+theta`` about ``axis_direction_world`` through ``axis_point_world`` opens it.
 The MuJoCo geometry is built by :mod:`screwgraph.world.cabinet_mjcf`.
 """
 
@@ -29,13 +29,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
-import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
-from screwgraph.screw import JointType
 from screwgraph.world.validation import check_finite, check_number, check_vector
 
 FRONT_KINDS = ("left", "right", "top", "bottom", "drawer", "slider")
@@ -240,32 +237,3 @@ def _random_front(rng, name, kinds, width, height, col, n_cols) -> FrontSpec:
     return FrontSpec(name=name, kind=kind, width_m=float(width), height_m=float(height),
                      mass_kg=float(rng.uniform(1.0, 3.0)), damping=float(d0 * rng.uniform(0.5, 2.0)),
                      frictionloss=float(f0 * rng.uniform(0.75, 1.5)), slide_to=slide_to)
-
-
-class FrontJointTruth(NamedTuple):
-    """Ground truth of one front's joint in the world frame; positive motion about/along the axis opens it."""
-
-    joint_type: JointType
-    axis_direction_world: np.ndarray  # unit vector
-    axis_point_world: np.ndarray | None  # a point on a revolute axis; None for prismatic joints
-    range: tuple[float, float]  # (closed, open limit): rad or m
-
-
-def front_joint_truth(model: mujoco.MjModel, data: mujoco.MjData, front_name: str) -> FrontJointTruth:
-    """The joint of front ``front_name`` (joint ``<front_name>_joint``) in the world frame.
-
-    Reads ``data.xaxis``/``data.xanchor``, which are valid after ``mj_forward`` or ``mj_step`` and do not
-    change as the front itself moves; if ``data`` was never forwarded they are computed on a scratch copy.
-    """
-    joint_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{front_name}_joint")
-    if joint_id < 0:
-        raise InputError(f"unknown front {front_name!r}: the model has no joint {front_name}_joint")
-    if np.linalg.norm(data.xaxis[joint_id]) < 0.5:
-        data = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, data)
-    axis = np.array(data.xaxis[joint_id], dtype=float)
-    axis /= np.linalg.norm(axis)
-    lo, hi = (float(v) for v in model.jnt_range[joint_id])
-    if model.jnt_type[joint_id] == mujoco.mjtJoint.mjJNT_SLIDE:
-        return FrontJointTruth(JointType.PRISMATIC, axis, None, (lo, hi))
-    return FrontJointTruth(JointType.REVOLUTE, axis, np.array(data.xanchor[joint_id], dtype=float), (lo, hi))

@@ -10,11 +10,13 @@ the world, signed with the front's ``open_sign`` so that ``+theta`` opens.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import gtsam
 import mujoco
 import numpy as np
 
+from screwgraph.errors import InputError
 from screwgraph.screw import JointType, exp_twist, twist_from_joint
 from screwgraph.synthetic import JointTruth
 from screwgraph.world.cabinet import FrontSpec
@@ -89,3 +91,32 @@ def edge_offsets_m(model: mujoco.MjModel, data: mujoco.MjData, front: ModelFront
         return max(0.02, -float(across.min(initial=0.0))), max(0.02, float(across.max(initial=0.0)))
     (right, _), _ = handle_layout(spec)
     return spec.width_m / 2 + float(right), spec.width_m / 2 - float(right)
+
+
+class FrontJointTruth(NamedTuple):
+    """Ground truth of one front's joint in the world frame; positive motion about/along the axis opens it."""
+
+    joint_type: JointType
+    axis_direction_world: np.ndarray  # unit vector
+    axis_point_world: np.ndarray | None  # a point on a revolute axis; None for prismatic joints
+    range: tuple[float, float]  # (closed, open limit): rad or m
+
+
+def front_joint_truth(model: mujoco.MjModel, data: mujoco.MjData, front_name: str) -> FrontJointTruth:
+    """The joint of front ``front_name`` (joint ``<front_name>_joint``) in the world frame.
+
+    Reads ``data.xaxis``/``data.xanchor``, which are valid after ``mj_forward`` or ``mj_step`` and do not
+    change as the front itself moves; if ``data`` was never forwarded they are computed on a scratch copy.
+    """
+    joint_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{front_name}_joint")
+    if joint_id < 0:
+        raise InputError(f"unknown front {front_name!r}: the model has no joint {front_name}_joint")
+    if np.linalg.norm(data.xaxis[joint_id]) < 0.5:
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+    axis = np.array(data.xaxis[joint_id], dtype=float)
+    axis /= np.linalg.norm(axis)
+    lo, hi = (float(v) for v in model.jnt_range[joint_id])
+    if model.jnt_type[joint_id] == mujoco.mjtJoint.mjJNT_SLIDE:
+        return FrontJointTruth(JointType.PRISMATIC, axis, None, (lo, hi))
+    return FrontJointTruth(JointType.REVOLUTE, axis, np.array(data.xanchor[joint_id], dtype=float), (lo, hi))
