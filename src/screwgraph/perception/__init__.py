@@ -19,6 +19,10 @@ The pipeline of the paper's "Initialization" section (all of it in one call:
    :mod:`~screwgraph.perception.rigid_flow_field`); :mod:`~screwgraph.perception.twist_covariance` gives
    the covariance.
 
+The grasp at the click comes from the same view: :mod:`~screwgraph.perception.handle_grasp` finds the handle
+standing off the clicked part and gives its frame (face normal, handle axis, centre line) in the handle-site
+convention the controller consumes.
+
 Every perception failure (a click off the image or on the floor, no depth, an empty mask, too few points)
 raises :class:`PerceptionError`, so that a caller can report it in one line and run without a prior.
 Nothing here imports the simulator or the training code (pyproject's import contracts), so the same code
