@@ -190,3 +190,33 @@ def test_a_click_on_the_floor_or_the_sky_is_refused_before_a_grasp_is_sought(def
 def test_bad_config_is_refused_with_what_was_wrong(field, value, message):
     with pytest.raises(InputError, match=message):
         HandleGraspConfig(**{field: value})
+
+
+# --- in the closed loop -----------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_network_trial_that_grasps_where_the_view_says_opens_the_door():
+    """``--grasp view``: the gripper goes where handle_grasp puts the handle, not to the site."""
+    from screwgraph.trials.open_trial import run_trial
+
+    result = run_trial(TrialConfig(front="front_a", prior="network", grasp="view"))
+    assert result.success, (result.failure, result.notes)
+    grasp = result.vision["grasp"]
+    assert grasp["source"] == "view" and grasp["shape"] == "bar"
+    assert grasp["normal_error_deg"] < 1.0 and grasp["axis_error_deg"] < 3.0 and grasp["centre_error_m"] < 0.01
+
+
+def test_a_grasp_from_the_view_needs_the_network_prior_and_a_known_source():
+    with pytest.raises(InputError, match="needs prior 'network'.*got prior 'wrong'"):
+        TrialConfig(prior="wrong", grasp="view")
+    with pytest.raises(InputError, match="unknown grasp source 'hand'; use one of site, view"):
+        TrialConfig(prior="network", grasp="hand")
+
+
+def test_open_with_grasp_view_and_no_network_prior_says_so_in_one_line_and_exits_2(capsys):
+    from screwgraph.cli import main
+
+    assert main(["open", "--prior", "none", "--grasp", "view"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--grasp view" in err[0] and "needs prior 'network'" in err[0]

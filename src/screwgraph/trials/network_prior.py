@@ -33,6 +33,8 @@ import numpy as np
 
 from screwgraph.control.grasp_motions import JointMove
 from screwgraph.control.prior_source import PriorGuess
+from screwgraph.perception.click_segmentation import segment_click
+from screwgraph.perception.handle_grasp import HandleGrasp, handle_grasp
 from screwgraph.perception.point_cloud import project_points_world
 from screwgraph.perception.vision_prior import VisionPrior, vision_prior
 from screwgraph.robot_interface import RGBDFrame
@@ -63,6 +65,7 @@ class Observation:
     record: dict
     events: list  # (t, what): the observation's steps, simulated seconds
     joint_limits: JointLimitWatch  # of the look-away motion and back
+    grasp: HandleGrasp | None = None  # the grasp from the view at the click (TrialConfig.grasp == "view")
 
 
 def clicked_part(model, frame: RGBDFrame, click_uv) -> str | None:
@@ -154,6 +157,7 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
     frame = world.camera.capture()
     click = tuple(config.click_uv) if config.click_uv is not None else handle_click(frame, T_world_handle)
     vision = vision_prior(frame, click, seed=seed)
+    grasp = grasp_from_view(frame, click, T_world_handle) if config.grasp == "view" else None
     if config.clear_view:
         events.append((robot.time_s(), "vision: turn back home"))
         motion.move_to(q_home)
@@ -183,8 +187,31 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
         "timings_s": {k: float(v) for k, v in vision.timings_s.items()},
         "observe_sim_s": float(observe_sim_s),
         "failure": vision.failure,
+        "grasp": None if grasp is None else grasp[1],
     }
-    return Observation(frame, click, vision, guess, record, events, motion.joint_limits)
+    return Observation(frame, click, vision, guess, record, events, motion.joint_limits,
+                       None if grasp is None else grasp[0])
+
+
+def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[HandleGrasp, dict]:
+    """The grasp from the view's geometry at ``click``, and its record with its errors from the handle site.
+
+    The site is used only to score the grasp, never to make it. Raises PerceptionError when the click gives
+    no grasp (no part under it, or no handle near it): a trial cannot go on without one.
+    """
+    grasp = handle_grasp(frame, segment_click(frame, *click))
+    T = grasp.T_world_handle
+    record = {
+        "source": "view",
+        "shape": grasp.shape,
+        "length_m": grasp.length_m,
+        "width_m": grasp.width_m,
+        "standoff_m": grasp.standoff_m,
+        "normal_error_deg": float(np.degrees(np.arccos(np.clip(T[:3, 2] @ T_world_site[:3, 2], -1.0, 1.0)))),
+        "axis_error_deg": float(np.degrees(np.arccos(np.clip(abs(T[:3, 0] @ T_world_site[:3, 0]), -1.0, 1.0)))),
+        "centre_error_m": float(np.linalg.norm(T[:3, 3] - T_world_site[:3, 3])),
+    }
+    return grasp, record
 
 
 def vision_summary(record: dict) -> str:

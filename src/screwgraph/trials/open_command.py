@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
                    help="starting guess of the joint (default none; network: the vision prior from the camera)")
     p.add_argument("--click", default=None, metavar="U,V",
                    help="with --prior network: the pixel clicked on the camera image (default: the handle)")
+    p.add_argument("--grasp", choices=("site", "view"), default="site",
+                   help="with --prior network: grasp at the handle site (default) or where the view's geometry at "
+                        "the click says (the handle found standing off the clicked part)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")
@@ -97,12 +100,13 @@ def trial_config_from_args(args):
                 raise InputError(f"--{flag.replace('_', '-')} needs --object FILE")
         scene = DEFAULT_SCENE if args.scene is None else load_scene(args.scene)
         return TrialConfig(scene=scene, front=_front_name(scene, args.door), prior=args.prior,
-                           click_uv=parse_click(args.click), seed=args.seed)
+                           click_uv=parse_click(args.click), grasp=args.grasp, seed=args.seed)
     if args.handle_site is None:
         raise InputError("--object needs --handle-site NAME (the site of the handle to grasp)")
     pose = None if args.object_pose is None else parse_object_pose(args.object_pose)
     return TrialConfig(object_file=args.object, handle_site=args.handle_site, object_joint=args.joint,
-                       object_pose=pose, prior=args.prior, click_uv=parse_click(args.click), seed=args.seed)
+                       object_pose=pose, prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp,
+                       seed=args.seed)
 
 
 def unreachable_message(result) -> str:

@@ -105,6 +105,8 @@ def run_trial(config: TrialConfig = TrialConfig(),
             observation = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame,
                                                seed=int(rng.integers(2**31)))
             guess = observation.guess
+            if observation.grasp is not None:  # TrialConfig.grasp == "view": grasp where the view says
+                T_world_handle = observation.grasp.T_world_handle
             if on_vision is not None:
                 on_vision(observation)
         else:

@@ -27,6 +27,8 @@ from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 from screwgraph.world.validation import check_finite
 
+#: Where a trial grasps: the object's handle site, or the geometry of the captured view at the click.
+GRASP_SOURCES = ("site", "view")
 
 @dataclass(frozen=True)
 class TrialConfig:
@@ -48,6 +50,9 @@ class TrialConfig:
             guess; see :mod:`screwgraph.trials.network_prior`; on a vision failure the trial runs
             without a prior and ``TrialResult.vision`` says why).
         click_uv: with ``prior='network'``: the clicked pixel ``(u, v)``; None: where the handle projects.
+        grasp: where the gripper grasps: ``site`` (the object's handle site, as given) or ``view`` (from the
+            captured view's geometry at the click, :func:`~screwgraph.perception.handle_grasp.handle_grasp`;
+            needs ``prior='network'``, whose camera step captures the view).
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -82,6 +87,7 @@ class TrialConfig:
     object_pose: tuple[tuple[float, float, float], float] | None = None
     prior: str = "none"
     click_uv: tuple[float, float] | None = None
+    grasp: str = "site"
     clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
@@ -114,6 +120,11 @@ class TrialConfig:
                 raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
         if self.prior not in PRIOR_SOURCES:
             raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_SOURCES)}")
+        if self.grasp not in GRASP_SOURCES:
+            raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
+        if self.grasp == "view" and self.prior != "network":
+            raise InputError(f"a grasp from the view (--grasp view) needs prior 'network', whose camera step captures "
+                             f"the view; got prior {self.prior!r}")
         if not isinstance(self.clear_view, bool):
             raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
         if self.click_uv is not None:
