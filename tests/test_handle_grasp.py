@@ -13,7 +13,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -22,12 +21,12 @@ from screwgraph.perception import PerceptionError
 from screwgraph.perception.click_segmentation import segment_click
 from screwgraph.perception.handle_grasp import HandleGraspConfig, handle_grasp
 from screwgraph.perception.point_cloud import organized_points_cam, project_points_world
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES
 from screwgraph.trials.network_prior import LOOK_AWAY_Q_RAD
 from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.trials.trial_scene import trial_scene
 from screwgraph.world.scene import DEFAULT_SCENE
 from screwgraph.world.sim_world import SimWorld
+from sim_views import capture_with_arm_at
 
 ROOT = Path(__file__).resolve().parents[1]
 DOOR = (ROOT / "examples" / "objects" / "door.xml").read_text()
@@ -72,13 +71,7 @@ HANDLES = {
 
 def _capture(world: SimWorld):
     """The scene camera's frame with the arm turned out of the view (as a network trial captures)."""
-    addresses = [world.model.jnt_qposadr[world.model.joint(f"robot/{n}").id] for n in ARM_JOINT_NAMES]
-    world.data.qpos[addresses] = LOOK_AWAY_Q_RAD
-    mujoco.mj_forward(world.model, world.data)
-    try:
-        return world.camera.capture()
-    except Exception as error:  # no OpenGL on this machine
-        pytest.skip(f"offscreen rendering unavailable: {error}")
+    return capture_with_arm_at(world, LOOK_AWAY_Q_RAD)
 
 
 def _click(frame, point_world):

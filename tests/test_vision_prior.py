@@ -19,7 +19,7 @@ from screwgraph.errors import InputError  # noqa: E402
 from screwgraph.perception.flow_network import NETWORK_POINTS, load_flow_network  # noqa: E402
 from screwgraph.perception.vision_prior import STAGES, vision_prior  # noqa: E402
 from screwgraph.robot_interface import RGBDFrame  # noqa: E402
-from screwgraph.robots.iiwa14 import ARM_JOINT_NAMES, HOME_Q_RAD  # noqa: E402
+from screwgraph.robots.iiwa14 import HOME_Q_RAD  # noqa: E402
 from screwgraph.screw import JointType  # noqa: E402
 from screwgraph.trials.network_prior import (  # noqa: E402
     LOOK_AWAY_Q_RAD,
@@ -33,24 +33,14 @@ from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.world.camera import SimCamera  # noqa: E402
 from screwgraph.world.scene import DEFAULT_SCENE, build_scene  # noqa: E402
 from screwgraph.world.sim_world import SimWorld  # noqa: E402
-
-
-def _capture(world: SimWorld, q: np.ndarray) -> RGBDFrame:
-    """The scene camera's frame with the arm put (not moved) at ``q``."""
-    addresses = [world.model.jnt_qposadr[world.model.joint(f"robot/{n}").id] for n in ARM_JOINT_NAMES]
-    world.data.qpos[addresses] = q
-    mujoco.mj_forward(world.model, world.data)
-    try:
-        return world.camera.capture()
-    except Exception as error:  # no OpenGL on this machine
-        pytest.skip(f"offscreen rendering unavailable: {error}")
+from sim_views import capture_with_arm_at
 
 
 @pytest.fixture(scope="module")
 def default_world():
     """The default scene with the arm turned out of the camera's view, as a network trial captures it."""
     world = SimWorld(DEFAULT_SCENE)
-    frame = _capture(world, LOOK_AWAY_Q_RAD)
+    frame = capture_with_arm_at(world, LOOK_AWAY_Q_RAD)
     yield world, frame
     world.close()
 
@@ -74,7 +64,7 @@ def test_the_arm_turned_away_hides_no_front_but_at_home_it_hides_half_the_right_
     with SimCamera.for_scene(model, data, DEFAULT_SCENE.camera) as camera:
         unobstructed = camera.capture()
     with SimWorld(DEFAULT_SCENE) as at_home:
-        home = _capture(at_home, HOME_Q_RAD)
+        home = capture_with_arm_at(at_home, HOME_Q_RAD)
     for name in DEFAULT_SCENE.front_names():
         pixels = (unobstructed.segmentation == model.body(name).id).sum()
         assert (away.segmentation == world.model.body(name).id).sum() >= 0.99 * pixels, name
