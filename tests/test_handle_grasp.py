@@ -189,27 +189,34 @@ def test_bad_config_is_refused_with_what_was_wrong(field, value, message):
 
 
 @pytest.mark.slow
-def test_a_network_trial_that_grasps_where_the_view_says_opens_the_door():
-    """``--grasp view``: the gripper goes where handle_grasp puts the handle, not to the site."""
+@pytest.mark.parametrize("prior", ["network", "none"])
+def test_a_trial_that_grasps_where_the_view_says_opens_the_door(prior):
+    """``--grasp view``: the gripper goes where handle_grasp puts the handle, not to the site; without the
+    network prior the robot takes the camera step for the grasp alone."""
     from screwgraph.trials.open_trial import run_trial
 
-    result = run_trial(TrialConfig(front="front_a", prior="network", grasp="view"))
+    result = run_trial(TrialConfig(front="front_a", prior=prior, grasp="view"))
     assert result.success, (result.failure, result.notes)
-    grasp = result.vision["grasp"]
+    assert (result.vision is not None) == (prior == "network")
+    assert [e for _, e in result.events][:3] == ["vision: turn out of the camera's view", "vision: capture",
+                                                 "vision: turn back home"]
+    grasp = result.grasp
     assert grasp["source"] == "view" and grasp["shape"] == "bar"
     assert grasp["normal_error_deg"] < 1.0 and grasp["axis_error_deg"] < 3.0 and grasp["centre_error_m"] < 0.01
+    assert "grasp from the view: a bar" in result.summary()
 
 
-def test_a_grasp_from_the_view_needs_the_network_prior_and_a_known_source():
-    with pytest.raises(InputError, match="needs prior 'network'.*got prior 'wrong'"):
-        TrialConfig(prior="wrong", grasp="view")
+def test_a_grasp_source_must_be_known_and_a_click_needs_a_camera_step():
     with pytest.raises(InputError, match="unknown grasp source 'hand'; use one of site, view"):
         TrialConfig(prior="network", grasp="hand")
+    with pytest.raises(InputError, match="needs prior 'network' or grasp 'view'"):
+        TrialConfig(prior="none", click_uv=(300, 200))
+    TrialConfig(prior="none", grasp="view", click_uv=(300, 200))  # a click for the grasp alone
 
 
-def test_open_with_grasp_view_and_no_network_prior_says_so_in_one_line_and_exits_2(capsys):
+def test_open_with_grasp_view_and_a_click_on_the_sky_says_so_in_one_line_and_exits_2(capsys):
     from screwgraph.cli import main
 
-    assert main(["open", "--prior", "none", "--grasp", "view"]) == 2
+    assert main(["open", "--prior", "none", "--grasp", "view", "--click", "2,2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--grasp view" in err[0] and "needs prior 'network'" in err[0]
+    assert len(err) == 1 and err[0].startswith("screwgraph: error: ") and "no valid depth" in err[0]

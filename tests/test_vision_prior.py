@@ -250,7 +250,7 @@ def test_network_is_a_trial_prior_source_but_not_one_make_prior_can_draw():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(prior="none", click_uv=(300, 200)), "needs prior 'network'"),
+    (dict(prior="none", click_uv=(300, 200)), "needs prior 'network' or grasp 'view'"),
     (dict(prior="network", click_uv=(300,)), "two numbers"),
     (dict(prior="network", click_uv=(float("inf"), 2)), "finite"),
 ])

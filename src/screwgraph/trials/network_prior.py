@@ -65,7 +65,17 @@ class Observation:
     record: dict
     events: list  # (t, what): the observation's steps, simulated seconds
     joint_limits: JointLimitWatch  # of the look-away motion and back
-    grasp: HandleGrasp | None = None  # the grasp from the view at the click (TrialConfig.grasp == "view")
+
+
+@dataclass(frozen=True)
+class CameraStep:
+    """The robot's look at the scene before it moves in: the frame, the click, the motion's events and counts."""
+
+    frame: RGBDFrame
+    click_uv: tuple[float, float]
+    events: list  # (t, what), simulated seconds
+    joint_limits: JointLimitWatch  # of the look-away motion and back
+    observe_sim_s: float  # simulated seconds of the whole step
 
 
 def clicked_part(model, frame: RGBDFrame, click_uv) -> str | None:
@@ -138,13 +148,9 @@ def compare_with_truth(twist_world: np.ndarray, truth_twist_world: np.ndarray | 
             "axis_offset_m": offset}
 
 
-def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, config,
-                         on_frame: Callable | None = None, seed: int = 0) -> Observation:
-    """Turn away (``config.clear_view``), capture, click, run the vision prior, turn back home.
-
-    ``truth`` (anything with ``joint_type`` and ``twist_world``, or None) is used only to score the prior
-    (``wrong_type`` and the record's errors), never to make it.
-    """
+def capture_view(world, T_world_handle: np.ndarray, config, on_frame: Callable | None = None) -> CameraStep:
+    """Turn away (``config.clear_view``), capture, click (``config.click_uv``, else where the handle
+    projects: the simulated user), turn back home."""
     robot = world.robot
     t0 = robot.time_s()
     motion = _Motion(world, config, on_frame, t0)
@@ -156,12 +162,23 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
     events.append((robot.time_s(), "vision: capture"))
     frame = world.camera.capture()
     click = tuple(config.click_uv) if config.click_uv is not None else handle_click(frame, T_world_handle)
-    vision = vision_prior(frame, click, seed=seed)
-    grasp = grasp_from_view(frame, click, T_world_handle) if config.grasp == "view" else None
     if config.clear_view:
         events.append((robot.time_s(), "vision: turn back home"))
         motion.move_to(q_home)
-    observe_sim_s = robot.time_s() - t0
+    return CameraStep(frame, click, events, motion.joint_limits, robot.time_s() - t0)
+
+
+def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, config,
+                         on_frame: Callable | None = None, seed: int = 0) -> Observation:
+    """The camera step (:func:`capture_view`), then the vision prior on its frame at its click.
+
+    ``truth`` (anything with ``joint_type`` and ``twist_world``, or None) is used only to score the prior
+    (``wrong_type`` and the record's errors), never to make it. The vision prior is a function of the frame
+    alone, so running it after the arm has turned back changes nothing in the simulation.
+    """
+    step = capture_view(world, T_world_handle, config, on_frame)
+    frame, click, observe_sim_s = step.frame, step.click_uv, step.observe_sim_s
+    vision = vision_prior(frame, click, seed=seed)
     truth_twist = None if truth is None else np.asarray(truth.twist_world, dtype=float)
     if vision.prior is None:
         guess = PriorGuess("none", None, f"no prior: the vision prior failed ({vision.failure})")
@@ -187,10 +204,8 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
         "timings_s": {k: float(v) for k, v in vision.timings_s.items()},
         "observe_sim_s": float(observe_sim_s),
         "failure": vision.failure,
-        "grasp": None if grasp is None else grasp[1],
     }
-    return Observation(frame, click, vision, guess, record, events, motion.joint_limits,
-                       None if grasp is None else grasp[0])
+    return Observation(frame, click, vision, guess, record, step.events, step.joint_limits)
 
 
 def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[HandleGrasp, dict]:

@@ -45,8 +45,8 @@ def add_parser(sub) -> None:
     p.add_argument("--click", default=None, metavar="U,V",
                    help="with --prior network: the pixel clicked on the camera image (default: the handle)")
     p.add_argument("--grasp", choices=("site", "view"), default="site",
-                   help="with --prior network: grasp at the handle site (default) or where the view's geometry at "
-                        "the click says (the handle found standing off the clicked part)")
+                   help="grasp at the handle site (default) or where the camera's view at the click says (the "
+                        "handle found standing off the clicked part; the site then only scores the grasp)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")

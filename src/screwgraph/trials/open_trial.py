@@ -96,7 +96,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
     try:
         truth = world.front_truth(front) if world.front_joint_type(front) is not None else None
         T_world_handle = world.handle_pose_world(front)
-        t_trial0, observation = world.robot.time_s(), None
+        t_trial0, observation, camera_step, grasp_record = world.robot.time_s(), None, None, None
         if on_frame is not None:
             on_frame(world, 0.0)
         if config.prior == "network":
@@ -105,11 +105,19 @@ def run_trial(config: TrialConfig = TrialConfig(),
             observation = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame,
                                                seed=int(rng.integers(2**31)))
             guess = observation.guess
-            if observation.grasp is not None:  # TrialConfig.grasp == "view": grasp where the view says
-                T_world_handle = observation.grasp.T_world_handle
             if on_vision is not None:
                 on_vision(observation)
-        else:
+        elif config.grasp == "view":
+            from screwgraph.trials.network_prior import capture_view
+
+            camera_step = capture_view(world, T_world_handle, config, on_frame)
+        if config.grasp == "view":  # grasp where the view's geometry at the click says; the site only scores it
+            from screwgraph.trials.network_prior import grasp_from_view
+
+            view = observation if observation is not None else camera_step
+            grasp, grasp_record = grasp_from_view(view.frame, view.click_uv, T_world_handle)
+            T_world_handle = grasp.T_world_handle
+        if config.prior != "network":
             guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
                                edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
         estimator = OnlineArticulationEstimator(
@@ -143,7 +151,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
     finally:
         world.close()
     # The camera step's motions (turning out of the view and back) are watched like the opening's.
-    seen = observation if observation is not None else _NoCameraStep()
+    seen = observation or camera_step or _NoCameraStep()
     joint_limits = scorer.joint_limits.merged(seen.joint_limits)
     reached = opened >= target
     success = reached and not (scorer.slipped or scorer.grasp_lost)
@@ -179,4 +187,4 @@ def run_trial(config: TrialConfig = TrialConfig(),
         object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
         object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
         notes=notes, events=list(seen.events) + list(controller.events), history=controller.history,
-        vision=None if observation is None else observation.record)
+        vision=None if observation is None else observation.record, grasp=grasp_record)

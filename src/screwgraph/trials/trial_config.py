@@ -49,10 +49,11 @@ class TrialConfig:
             captures, the simulated user clicks the handle, the flow network and the affordance fit give the
             guess; see :mod:`screwgraph.trials.network_prior`; on a vision failure the trial runs
             without a prior and ``TrialResult.vision`` says why).
-        click_uv: with ``prior='network'``: the clicked pixel ``(u, v)``; None: where the handle projects.
+        click_uv: with ``prior='network'`` or ``grasp='view'``: the clicked pixel ``(u, v)``; None: where the
+            handle projects.
         grasp: where the gripper grasps: ``site`` (the object's handle site, as given) or ``view`` (from the
             captured view's geometry at the click, :func:`~screwgraph.perception.handle_grasp.handle_grasp`;
-            needs ``prior='network'``, whose camera step captures the view).
+            with any prior: a trial without the network prior then takes the camera step for it alone).
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -122,14 +123,12 @@ class TrialConfig:
             raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_SOURCES)}")
         if self.grasp not in GRASP_SOURCES:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
-        if self.grasp == "view" and self.prior != "network":
-            raise InputError(f"a grasp from the view (--grasp view) needs prior 'network', whose camera step captures "
-                             f"the view; got prior {self.prior!r}")
         if not isinstance(self.clear_view, bool):
             raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
         if self.click_uv is not None:
-            if self.prior != "network":
-                raise InputError(f"a click (TrialConfig.click_uv, --click) needs prior 'network', not {self.prior!r}")
+            if self.prior != "network" and self.grasp != "view":
+                raise InputError(f"a click (TrialConfig.click_uv, --click) needs prior 'network' or grasp 'view', not "
+                                 f"prior {self.prior!r} with grasp {self.grasp!r}")
             try:
                 u, v = (float(c) for c in self.click_uv)
             except (TypeError, ValueError):
