@@ -27,7 +27,7 @@ def write_pictures(observation, result, out: Path) -> dict:
 
     from screwgraph.trials.open_command import write_estimate_plot
 
-    frame, vision = observation.frame, observation.vision
+    frame, vision = observation.camera.frame, observation.vision
     files = {}
 
     def figure(title: str):
@@ -41,7 +41,7 @@ def write_pictures(observation, result, out: Path) -> dict:
         return fig, ax
 
     def click_marker(ax) -> None:
-        u, v = observation.click_uv
+        u, v = observation.camera.click_uv
         if np.isfinite(u) and np.isfinite(v):
             ax.plot([u], [v], marker="+", color="red", markersize=18, mew=2.5)
             ax.plot([u], [v], marker="o", markerfacecolor="none", color="red", markersize=14, mew=1.5)
@@ -52,7 +52,7 @@ def write_pictures(observation, result, out: Path) -> dict:
         plt.close(fig)
         files[name] = str(out / f"{name}.png")
 
-    u, v = observation.click_uv
+    u, v = observation.camera.click_uv
     fig, ax = figure(f"camera image; the simulated user clicks ({u:.0f}, {v:.0f})")
     click_marker(ax)
     save(fig, "camera")

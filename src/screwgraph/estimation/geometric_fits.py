@@ -68,7 +68,7 @@ def _principal_axes(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return centroid, s, vt
 
 
-def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit ``e1, e2`` with ``e1 x e2 = normal`` (a right-handed frame ``e1, e2, normal``)."""
     helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
     e1 = np.cross(normal, helper)
@@ -88,13 +88,13 @@ def _circle_residuals(pts, centre, normal, radius) -> tuple[np.ndarray, np.ndarr
     rho = np.linalg.norm(radial, axis=1)
     on_axis = rho < 1e-15
     safe_rho = np.where(on_axis, 1.0, rho)[:, None]
-    u = np.where(on_axis[:, None], _plane_basis(normal)[0], radial / safe_rho)
+    u = np.where(on_axis[:, None], plane_basis(normal)[0], radial / safe_rho)
     return h, rho - radius, u
 
 
 def _circle_angles(pts, centre, normal) -> np.ndarray:
     """Unwrapped angles of ``pts`` about ``normal`` through ``centre``, relative to the first."""
-    e1, e2 = _plane_basis(normal)
+    e1, e2 = plane_basis(normal)
     d = pts - centre
     phi = np.unwrap(np.arctan2(d @ e2, d @ e1))
     return phi - phi[0]
@@ -136,7 +136,7 @@ def _kasa_circle(pts, centroid, normal):
     squares; centre ``(-D/2, -E/2)``, radius ``sqrt(D^2/4 + E^2/4 - F)``. Returns None when the
     system is rank deficient (collinear points).
     """
-    e1, e2 = _plane_basis(normal)
+    e1, e2 = plane_basis(normal)
     d = pts - centroid
     x, y = d @ e1, d @ e2
     a = np.column_stack([x, y, np.ones_like(x)])
@@ -161,7 +161,7 @@ def _kasa_start(pts, centroid, normal):
     centre, radius = kasa
     radial = (centroid - centre) - ((centroid - centre) @ normal) * normal
     norm = np.linalg.norm(radial)
-    u = radial / norm if norm > 1e-12 * radius else _plane_basis(normal)[0]
+    u = radial / norm if norm > 1e-12 * radius else plane_basis(normal)[0]
     return centre + radius * u, np.column_stack([np.cross(-u, normal), -u, normal]), 1.0 / radius
 
 

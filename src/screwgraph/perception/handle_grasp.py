@@ -38,6 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from screwgraph.errors import InputError
+from screwgraph.estimation.geometric_fits import plane_basis
 from screwgraph.perception import PerceptionError
 from screwgraph.perception.click_segmentation import PartMask
 from screwgraph.perception.point_cloud import (
@@ -49,7 +50,6 @@ from screwgraph.perception.point_cloud import (
 )
 from screwgraph.robot_interface import RGBDFrame
 
-SHAPES = ("bar", "knob")
 _EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
 
@@ -117,7 +117,7 @@ def handle_grasp(frame: RGBDFrame, part: PartMask, config: HandleGraspConfig | N
     if piece.sum() < config.min_handle_points:
         raise PerceptionError(f"the handle near {where} shows only {int(piece.sum())} points, fewer than "
                               f"{config.min_handle_points}; click nearer the handle or view it from closer")
-    return _grasp_from_points(frame, plane, points_cam[piece], feet[piece], height[piece], config)
+    return _grasp_from_points(frame, plane, feet[piece], height[piece], config)
 
 
 def _face_plane(frame: RGBDFrame, part: PartMask) -> Plane:
@@ -170,14 +170,14 @@ def _nearest_piece(shape, pixels, candidates, on_part, feet, click_foot, click_p
     return candidates & (label_of == at_click)
 
 
-def _grasp_from_points(frame: RGBDFrame, plane: Plane, points_cam, feet_cam, height, config) -> HandleGrasp:
+def _grasp_from_points(frame: RGBDFrame, plane: Plane, feet_cam, height, config) -> HandleGrasp:
     """The grasp frame of the handle points: footprint axes in the face, centre line behind the front."""
     n = plane.normal
-    e1, e2 = _face_basis(n)
+    e1, e2 = plane_basis(n)
     front = float(np.percentile(height, 90))
     # The footprint is the handle's head: posts and stems, lower and narrower, would bias its axes and centre.
     head = height >= config.head_fraction * front
-    points_cam, feet_cam = points_cam[head], feet_cam[head]
+    feet_cam = feet_cam[head]
     centre_foot = feet_cam.mean(axis=0)
     flat = np.column_stack([(feet_cam - centre_foot) @ e1, (feet_cam - centre_foot) @ e2])
     _, vecs = np.linalg.eigh(flat.T @ flat)
@@ -186,30 +186,21 @@ def _grasp_from_points(frame: RGBDFrame, plane: Plane, points_cam, feet_cam, hei
     across = flat @ np.array([-major[1], major[0]])
     length, width = float(np.ptp(along)), float(np.ptp(across))
     R_world_cam = np.asarray(frame.T_world_cam, dtype=float)[:3, :3]
+    major_cam = major[0] * e1 + major[1] * e2
     if length >= config.bar_elongation * max(width, 1e-6):
-        shape, x_cam = "bar", major[0] * e1 + major[1] * e2
+        shape, x_cam = "bar", major_cam
+        centre_foot = centre_foot + 0.5 * (along.max() + along.min()) * major_cam  # the bar's middle
     else:
-        shape, x_cam = "knob", _up_in_face(R_world_cam, n, major[0] * e1 + major[1] * e2)
-    middle = 0.5 * (along.max() + along.min())
-    centre_foot = centre_foot + middle * (major[0] * e1 + major[1] * e2) if shape == "bar" else centre_foot
+        shape, x_cam = "knob", _up_in_face(R_world_cam, n, major_cam)
     centre_cam = centre_foot + max(front - 0.5 * width, 0.5 * front) * n
-    x_cam = x_cam - (x_cam @ n) * n
-    x_cam /= np.linalg.norm(x_cam)
+    x_cam = x_cam / np.linalg.norm(x_cam)  # both choices lie in the face already
     if (R_world_cam @ x_cam)[2] < 0:  # a repeatable sign: x up the face (the controller tries both ways)
         x_cam = -x_cam
     T_cam_handle = np.eye(4)
     T_cam_handle[:3, :3] = np.column_stack([x_cam, np.cross(n, x_cam), n])
     T_cam_handle[:3, 3] = centre_cam
     T_world_handle = np.asarray(frame.T_world_cam, dtype=float) @ T_cam_handle
-    return HandleGrasp(T_world_handle, shape, length, width, front, int(len(points_cam)), R_world_cam @ n)
-
-
-def _face_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors spanning the face plane."""
-    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(normal, e1)
+    return HandleGrasp(T_world_handle, shape, length, width, front, int(head.sum()), R_world_cam @ n)
 
 
 def _up_in_face(R_world_cam: np.ndarray, normal_cam: np.ndarray, fallback_cam: np.ndarray) -> np.ndarray:

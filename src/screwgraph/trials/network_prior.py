@@ -33,6 +33,7 @@ import numpy as np
 
 from screwgraph.control.grasp_motions import JointMove
 from screwgraph.control.prior_source import PriorGuess
+from screwgraph.metrics import axis_angle_error
 from screwgraph.perception.click_segmentation import segment_click
 from screwgraph.perception.handle_grasp import HandleGrasp, handle_grasp
 from screwgraph.perception.point_cloud import project_points_world
@@ -55,19 +56,6 @@ SETTLE_TOLERANCE_RAD, SETTLE_SPEED_RAD_S, SETTLE_MAX_S = 2e-3, 2e-2, 1.0
 
 
 @dataclass(frozen=True)
-class Observation:
-    """The camera step of a trial: the frame, the click, the vision prior, the guess and the JSON record."""
-
-    frame: RGBDFrame
-    click_uv: tuple[float, float]
-    vision: VisionPrior
-    guess: PriorGuess
-    record: dict
-    events: list  # (t, what): the observation's steps, simulated seconds
-    joint_limits: JointLimitWatch  # of the look-away motion and back
-
-
-@dataclass(frozen=True)
 class CameraStep:
     """The robot's look at the scene before it moves in: the frame, the click, the motion's events and counts."""
 
@@ -76,6 +64,16 @@ class CameraStep:
     events: list  # (t, what), simulated seconds
     joint_limits: JointLimitWatch  # of the look-away motion and back
     observe_sim_s: float  # simulated seconds of the whole step
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The network prior's camera step: the look (frame, click), the vision prior, the guess and the JSON record."""
+
+    camera: CameraStep
+    vision: VisionPrior
+    guess: PriorGuess
+    record: dict
 
 
 def clicked_part(model, frame: RGBDFrame, click_uv) -> str | None:
@@ -177,7 +175,7 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
     alone, so running it after the arm has turned back changes nothing in the simulation.
     """
     step = capture_view(world, T_world_handle, config, on_frame)
-    frame, click, observe_sim_s = step.frame, step.click_uv, step.observe_sim_s
+    frame, click = step.frame, step.click_uv
     vision = vision_prior(frame, click, seed=seed)
     truth_twist = None if truth is None else np.asarray(truth.twist_world, dtype=float)
     if vision.prior is None:
@@ -202,10 +200,10 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
         "prior_type": None if vision.joint_type is None else vision.joint_type.value,
         **scores,
         "timings_s": {k: float(v) for k, v in vision.timings_s.items()},
-        "observe_sim_s": float(observe_sim_s),
+        "observe_sim_s": float(step.observe_sim_s),
         "failure": vision.failure,
     }
-    return Observation(frame, click, vision, guess, record, step.events, step.joint_limits)
+    return Observation(step, vision, guess, record)
 
 
 def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[HandleGrasp, dict]:
@@ -223,7 +221,7 @@ def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[
         "width_m": grasp.width_m,
         "standoff_m": grasp.standoff_m,
         "normal_error_deg": float(np.degrees(np.arccos(np.clip(T[:3, 2] @ T_world_site[:3, 2], -1.0, 1.0)))),
-        "axis_error_deg": float(np.degrees(np.arccos(np.clip(abs(T[:3, 0] @ T_world_site[:3, 0]), -1.0, 1.0)))),
+        "axis_error_deg": float(np.degrees(axis_angle_error(T[:3, 0], T_world_site[:3, 0]))),  # either sign
         "centre_error_m": float(np.linalg.norm(T[:3, 3] - T_world_site[:3, 3])),
     }
     return grasp, record

@@ -94,19 +94,19 @@ def trial_config_from_args(args):
     from screwgraph.world.scene import DEFAULT_SCENE
     from screwgraph.world.scene_io import load_scene
 
+    # What the trial starts from and grasps, the same for a scene's front and an object of one's own.
+    common = dict(prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp, seed=args.seed)
     if args.object is None:
         for flag in ("handle_site", "joint", "object_pose"):
             if getattr(args, flag) is not None:
                 raise InputError(f"--{flag.replace('_', '-')} needs --object FILE")
         scene = DEFAULT_SCENE if args.scene is None else load_scene(args.scene)
-        return TrialConfig(scene=scene, front=_front_name(scene, args.door), prior=args.prior,
-                           click_uv=parse_click(args.click), grasp=args.grasp, seed=args.seed)
+        return TrialConfig(scene=scene, front=_front_name(scene, args.door), **common)
     if args.handle_site is None:
         raise InputError("--object needs --handle-site NAME (the site of the handle to grasp)")
     pose = None if args.object_pose is None else parse_object_pose(args.object_pose)
     return TrialConfig(object_file=args.object, handle_site=args.handle_site, object_joint=args.joint,
-                       object_pose=pose, prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp,
-                       seed=args.seed)
+                       object_pose=pose, **common)
 
 
 def unreachable_message(result) -> str:

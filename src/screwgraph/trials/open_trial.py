@@ -99,23 +99,19 @@ def run_trial(config: TrialConfig = TrialConfig(),
         t_trial0, observation, camera_step, grasp_record = world.robot.time_s(), None, None, None
         if on_frame is not None:
             on_frame(world, 0.0)
+        if config.prior == "network" or config.grasp == "view":
+            # Lazily: the camera step's module loads the flow network's torch, which other trials do without.
+            from screwgraph.trials.network_prior import capture_view, grasp_from_view, observe_and_estimate
         if config.prior == "network":
-            from screwgraph.trials.network_prior import observe_and_estimate
-
             observation = observe_and_estimate(world, front, T_world_handle, truth, config, on_frame,
                                                seed=int(rng.integers(2**31)))
-            guess = observation.guess
+            camera_step, guess = observation.camera, observation.guess
             if on_vision is not None:
                 on_vision(observation)
         elif config.grasp == "view":
-            from screwgraph.trials.network_prior import capture_view
-
             camera_step = capture_view(world, T_world_handle, config, on_frame)
         if config.grasp == "view":  # grasp where the view's geometry at the click says; the site only scores it
-            from screwgraph.trials.network_prior import grasp_from_view
-
-            view = observation if observation is not None else camera_step
-            grasp, grasp_record = grasp_from_view(view.frame, view.click_uv, T_world_handle)
+            grasp, grasp_record = grasp_from_view(camera_step.frame, camera_step.click_uv, T_world_handle)
             T_world_handle = grasp.T_world_handle
         if config.prior != "network":
             guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
@@ -151,7 +147,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
     finally:
         world.close()
     # The camera step's motions (turning out of the view and back) are watched like the opening's.
-    seen = observation or camera_step or _NoCameraStep()
+    seen = camera_step or _NoCameraStep()
     joint_limits = scorer.joint_limits.merged(seen.joint_limits)
     reached = opened >= target
     success = reached and not (scorer.slipped or scorer.grasp_lost)
