@@ -158,12 +158,22 @@ BAD_INPUTS = {
     "unknown joint": (["--object", DOOR, "--handle-site", "handle", "--joint", "pivot"],
                       "unknown joint 'pivot'; joints in the file: hinge"),
     "handle site without object": (["--handle-site", "handle"], "--handle-site needs --object"),
-    "object without handle site": (["--object", DOOR], "--object needs --handle-site"),
+    "object without handle": (["--object", DOOR], "--object needs the handle: --handle-point X,Y,Z"),
+    "bad handle point": (["--object", DOOR, "--handle-point", "1,2"], "--handle-point must be three numbers"),
+    "handle point in the air": (["--object", DOOR, "--handle-point", "0.5,0.5,0.5"],
+                                "is on no part of the object: the nearest geom"),
+    "handle point on a static part": (["--object", DOOR, "--handle-point", "-0.02,-0.225,0.32"],
+                                      "on geom 'post_left' of body 'frame', a part that cannot move"),
+    "site frame without site": (["--object", DOOR, "--handle-point", "0.065,0.14,0.355", "--site-frame"],
+                                "--site-frame trusts a handle site's frame; it needs --handle-site"),
+    "site frame without object": (["--site-frame"], "--site-frame needs --object"),
+    "grasp at a site frame not trusted": (["--object", DOOR, "--handle-site", "handle", "--grasp", "site"],
+                                          "grasp 'site' grasps in the handle site's frame"),
     "bad object pose": (["--object", DOOR, "--handle-site", "handle", "--object-pose", "1,2,3"],
                         "--object-pose must be four numbers"),
     "non-finite object pose": (["--object", DOOR, "--handle-site", "handle", "--object-pose", "1,nan,0,0"],
                                "--object-pose must be four numbers"),
-    "prior without joint": (["--object", DOOR, "--handle-site", "handle", "--prior", "wrong"],
+    "prior without joint": (["--object", DOOR, "--handle-site", "handle", "--site-frame", "--prior", "wrong"],
                             "give the object's joint"),
     "video not a gif": (["--video", "{tmp}/trial.mp4"], "path ending in .gif"),
     "unreachable object": (["--object", DOOR, "--handle-site", "handle", "--joint", "hinge", "--object-pose",
@@ -186,15 +196,31 @@ def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys, case):
 
 def test_unreachable_object_says_where_the_handle_is_and_what_to_change(capsys):
     _, _, err = _run(capsys, "--object", DOOR, "--handle-site", "handle", "--object-pose", "3,0,0,180")
-    assert "(2.94, -0.14, 0.35) m" in err and "--object-pose" in err
+    # Where the handle is: the grasp found in the camera's view, within a centimetre of the site (2.94, -0.14, 0.35).
+    assert re.search(r"at \(2\.9\d, -0\.1\d, 0\.3\d\) m", err) and "--object-pose" in err
 
 
 # --- whole trials (slow: 10-15 s of simulation each) ----------------------------------------------
 
 
 @pytest.mark.slow
+def test_open_object_door_from_a_point_finds_its_joint_and_grasps_from_the_view(capsys):
+    code, out, err = _run(capsys, "--object", DOOR, "--handle-point", "0.065,0.14,0.355", "--json")
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["success"] and result["failure"] is None
+    assert result["front_kind"] == "hinge" and result["joint_type_true"] == "revolute"
+    assert result["grasp"]["source"] == "view" and result["grasp"]["centre_error_m"] < 0.01
+    assert "moved by joint 'hinge', a bar facing +x in the file" in " ".join(result["notes"])
+    # Placed from the point's geometry alone: the handle straight in front of the base, facing it.
+    assert result["object_pose"][3] == pytest.approx(180.0)
+    np.testing.assert_allclose(result["handle_position_world_m"], [PLACEMENT_REACH_M, 0.0, 0.55], atol=0.01)
+
+
+@pytest.mark.slow
 def test_open_object_door_succeeds_and_reports_where_it_was_placed(capsys):
-    code, out, err = _run(capsys, "--object", DOOR, "--handle-site", "handle", "--joint", "hinge", "--json")
+    code, out, err = _run(capsys, "--object", DOOR, "--handle-site", "handle", "--site-frame", "--joint", "hinge",
+                          "--json")
     assert code == 0, err
     result = json.loads(out)
     assert result["success"] and result["failure"] is None
@@ -209,7 +235,7 @@ def test_open_object_door_succeeds_and_reports_where_it_was_placed(capsys):
 
 @pytest.mark.slow
 def test_open_object_without_joint_is_judged_on_the_estimated_opening(capsys):
-    code, out, err = _run(capsys, "--object", DRAWER, "--handle-site", "pull")
+    code, out, err = _run(capsys, "--object", DRAWER, "--handle-site", "pull", "--site-frame")
     assert code == 0, err
     lines = out.strip().splitlines()
     assert lines[0].startswith(f"{DRAWER} placed at x 0.815, y 0.000, z 0.070 m, yaw 180.0 deg (automatic")

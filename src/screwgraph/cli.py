@@ -4,13 +4,15 @@ Usage:
     screwgraph demo [--front NAME] [--click u,v] [--out results/demo] [--video PATH.gif]   # the whole system once
     screwgraph estimate                       # the bundled example door trajectory
     screwgraph estimate FILE [--json]         # CSV (t,x,y,z,qx,qy,qz,qw) or 'x y z [qx qy qz qw]' rows
-    screwgraph open [--scene FILE | --object FILE.xml --handle-site NAME [--joint NAME] [--object-pose x,y,z,yaw]]
-                    [--door N] [--prior none|truth|wrong|noisy|network] [--click u,v] [--seed S] [--json]
-                    [--video PATH.gif]
+    screwgraph open [--scene FILE | --object FILE.xml (--handle-point x,y,z | --handle-site NAME [--site-frame])
+                    [--joint NAME] [--object-pose x,y,z,yaw]] [--door N] [--prior none|truth|wrong|noisy|network]
+                    [--click u,v] [--grasp site|view] [--base fixed|mobile] [--seed S] [--json] [--video PATH.gif]
+    screwgraph campaign [--trials 500] [--prior network] [--workers 2 | --ray ADDRESS] [--out results/campaign]
     screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
     screwgraph experiment full-system [--trials 20] [--prior wrong] [--placement side|facing] [--out DIR]
     screwgraph bench estimator [--out results/bench-estimator.json]
     screwgraph bench sim [--out results/bench-sim.json]
+    screwgraph bench reach [--base-heights 0,0.3,0.5] [--out results/bench-reach.json]
     screwgraph experiment vision [--views 50] [--seed 20000] [--mask geometric|oracle] [--out results/vision]
     screwgraph bench vision [--repeats 20] [--subsets N] [--out results/bench-vision.json]
 
@@ -66,6 +68,9 @@ def _experiment_parser(sub) -> None:
                     help="starting guess of the joint (default wrong; network: the vision prior from the camera)")
     fs.add_argument("--kinds", default="left,right,drawer,top,bottom,slider",
                     help="front kinds the trials cycle through (comma-separated)")
+    fs.add_argument("--base", choices=("fixed", "mobile"), default="fixed",
+                    help="fixed: the arm where the scene puts it (default); mobile: on a wheeled platform that "
+                         "chooses where to stand before the approach")
     fs.add_argument("--placement", choices=("side", "facing"), default="side",
                     help="side (default): the cabinet stays near the default position, so targets may sit "
                          "0.2-0.27 m to the side; facing: the robot stands in front of the target front")
@@ -95,6 +100,9 @@ def _bench_parser(sub) -> None:
     bs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="none")
     bs.add_argument("--seed", type=int, default=0)
     bs.add_argument("--out", default="results/bench-sim.json")
+    br = which.add_parser("reach", help="which front-facing handles the arm grasps, by height and distance")
+    br.add_argument("--base-heights", default="0,0.3,0.5", help="heights of the arm's base above the floor (m)")
+    br.add_argument("--out", default="results/bench-reach.json")
     bv = which.add_parser("vision", help="time per click of mask, flow network and fit on one core")
     bv.add_argument("--repeats", type=int, default=20, help="timed runs per front (default 20)")
     bv.add_argument("--subsets", type=int, default=None,
@@ -111,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo_command.add_parser(sub)
     open_command.add_parser(sub)
+    from screwgraph.experiments import campaign
+
+    campaign.add_parser(sub)
     _experiment_parser(sub)
     _bench_parser(sub)
     return parser
@@ -178,9 +189,27 @@ def _summary(out: dict) -> str:
     return "\n".join(lines)
 
 
+#: Flags whose value is a comma-separated list of numbers, which may start with a minus sign.
+_NUMBER_LIST_FLAGS = ("--handle-point", "--object-pose", "--click")
+
+
+def _join_number_lists(argv: list[str]) -> list[str]:
+    """``--handle-point -0.1,0.2,0.3`` as ``--handle-point=-0.1,0.2,0.3``: argparse would take the value for a flag."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in _NUMBER_LIST_FLAGS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and "," in argv[i + 1]:
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_number_lists(sys.argv[1:] if argv is None else list(argv)))
     try:
         if args.command == "estimate":
             return run_estimate(args)
@@ -189,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
             return run_from_args(args)
         if args.command == "open":
             from screwgraph.trials.open_command import run_from_args
+            return run_from_args(args)
+        if args.command == "campaign":
+            from screwgraph.experiments.campaign import run_from_args
             return run_from_args(args)
         if args.command == "experiment":
             if args.experiment == "full-system":
@@ -203,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
                 from screwgraph.benchmarks.bench_sim import run_from_args as bench
             elif args.bench == "vision":
                 from screwgraph.benchmarks.bench_vision import run_from_args as bench
+            elif args.bench == "reach":
+                from screwgraph.benchmarks.bench_reach import run_from_args as bench
             else:
                 from screwgraph.benchmarks.bench_estimator import run_from_args as bench
             return bench(args)

@@ -12,6 +12,7 @@ Modules:
     prior_source       starting guesses of the twist: none, truth, wrong, noisy
     opening_config     the controller's settings and joint impedances
     grasp_motions      grasp planning, the approach / insert / close-gripper phases and their motions
+    base_placement     where a mobile base stands: the grasp and the predicted opening paths inside the workspace
     estimate_supervisor forces an estimator re-solve when the estimate keeps missing the measured path
     exploration        compliant probing for a free direction when the guess moves nothing
     twist_choice       the twist the opening follows (the estimate oriented to open, or the fallback guess)

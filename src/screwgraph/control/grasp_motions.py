@@ -97,11 +97,11 @@ class JointMove:
 
 
 def _walk_back(ik: DifferentialIK, q_grasp: np.ndarray, T_grasp: np.ndarray,
-               max_standoff_m: float) -> tuple[np.ndarray, float]:
+               max_standoff_m: float, dt_s: float = 0.01) -> tuple[np.ndarray, float]:
     """The largest standoff (up to ``max_standoff_m``) IK reaches by backing out from the grasp."""
     q, reached = q_grasp, 0.0
     for standoff in np.arange(0.01, max_standoff_m + 1e-9, 0.01):
-        q_next, ok = ik.solve(q, offset_along_approach(T_grasp, standoff), max_steps=200,
+        q_next, ok = ik.solve(q, offset_along_approach(T_grasp, standoff), dt_s=dt_s, max_steps=200,
                               tolerance_m=2e-4, tolerance_rad=2e-3)
         if not ok:
             break
@@ -110,22 +110,23 @@ def _walk_back(ik: DifferentialIK, q_grasp: np.ndarray, T_grasp: np.ndarray,
 
 
 def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray, T_world_handle: np.ndarray,
-               config: OpeningConfig) -> tuple[np.ndarray, np.ndarray, float] | None:
+               config: OpeningConfig, dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The grasp pose, pre-grasp configuration and standoff to use, or None if no grasp is reachable.
 
     For each of the two grasp orientations, IK is solved for the grasp pose, then walked back along the
     approach axis in 1 cm steps up to ``pregrasp_distance_m``: low handles close to the base allow less
     than the full standoff before the elbow reaches its range end. Of the orientations with at least
     ``min_pregrasp_distance_m``, the one whose two configurations keep the joints farthest from their
-    limits wins (ties: the smaller rotation from the current TCP orientation ``T_world_tcp``).
+    limits wins (ties: the smaller rotation from the current TCP orientation ``T_world_tcp``). ``dt_s`` is the
+    IK's step (:meth:`~screwgraph.control.differential_ik.DifferentialIK.solve`): larger is faster, coarser.
     """
     lower, upper = config.ik.lower_rad, config.ik.upper_rad
     best = None
     for T_grasp in grasp_candidates(T_world_handle):
-        q_grasp, ok = ik.solve(q_start, T_grasp, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
+        q_grasp, ok = ik.solve(q_start, T_grasp, dt_s=dt_s, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
         if not ok:
             continue
-        q_pre, standoff = _walk_back(ik, q_grasp, T_grasp, config.pregrasp_distance_m)
+        q_pre, standoff = _walk_back(ik, q_grasp, T_grasp, config.pregrasp_distance_m, dt_s)
         if standoff < config.min_pregrasp_distance_m - 1e-9:
             continue
         qs = np.stack([q_grasp, q_pre])

@@ -92,7 +92,7 @@ class OpeningConfig:
             direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
             (``no_motion``). It starts when the grasp has gained less than ``stall_progress_m`` for
             ``explore_after_s`` while the set point leads (the anchored schedule), and either the grasp
-            has moved less than ``no_motion_m`` since the grasp (or since the last exploration), or the
+            has moved less than ``explore_below_m`` since the grasp (or since the last exploration), or the
             controller still follows its fallback guess (no estimate, or the estimator says rigid).
             Each exploration probes the directions of ``probe_directions`` with out-and-back strokes of
             ``probe_distance_m`` at ``probe_speed_m_s`` (peak), resting ``probe_dwell_s`` at the far end;
@@ -102,6 +102,10 @@ class OpeningConfig:
             when no direction moved, the no-motion rule above applies.
         explore_after_s, probe_distance_m, probe_speed_m_s, probe_success_m, probe_dwell_s,
             max_explorations: see above.
+        explore_below_m: a stall before the grasp has moved this far is probed, not taken for an end stop:
+            a wrong guess drags a part a little before it jams. Measured in the campaign's tuning trials
+            (seed 0, trials 0-82, network prior): two sliding doors guessed as hinges moved 1 and 3 cm, then
+            stopped (``stopped_short``) with the old rule, ``no_motion_m``.
         ik: the differential IK's settings.
     """
 
@@ -138,6 +142,7 @@ class OpeningConfig:
     stop_check_rms_m: float = 0.005
     explore: bool = True
     explore_after_s: float = 1.0
+    explore_below_m: float = 0.05
     probe_distance_m: float = 0.025
     probe_speed_m_s: float = 0.06
     probe_success_m: float = 0.012
@@ -151,7 +156,7 @@ class OpeningConfig:
                     "gripper_close_time_s", "tcp_speed_m_s", "max_rate_rad_s", "max_lead_m", "open_limit_rad",
                     "open_limit_m", "stall_time_s", "stall_progress_m", "no_motion_m", "tracking_limit_m",
                     "tracking_timeout_s", "history_period_s", "mismatch_rms_m", "mismatch_check_every",
-                    "max_forced_resolve_measurements", "stop_check_rms_m", "explore_after_s",
+                    "max_forced_resolve_measurements", "stop_check_rms_m", "explore_after_s", "explore_below_m",
                     "probe_distance_m", "probe_speed_m_s", "probe_success_m")
         for name in positive:
             value = getattr(self, name)

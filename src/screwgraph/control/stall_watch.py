@@ -4,8 +4,8 @@ The anchored schedule keeps the set point at most ``max_lead`` ahead of the meas
 front that resists does not wind the set point up: the opening simply stops gaining. What a stall means
 depends on how far the grasp got and which way the schedule runs:
 
-* ``explore``: nothing moved along the guess while the set point leads (see ``OpeningConfig.explore``):
-  the guess may be orthogonal to the true motion, so probe for a free direction
+* ``explore``: little moved along the guess (less than ``explore_below_m``) while the set point leads
+  (see ``OpeningConfig.explore``): the guess may be orthogonal to the true motion, so probe for a free direction
   (:mod:`screwgraph.control.exploration`).
 * ``no_motion``: opening, and the grasp never moved ``no_motion_m`` in all: give up.
 * ``end_stop``: opening, after real motion: the front is at its end stop; turn back (or stop).
@@ -62,9 +62,9 @@ class StallWatch:
             return None
         self.stalled_s = t - self.best_t
         # An estimate that has explained real motion since the (re)start is not second-guessed by probing.
-        no_motion = self.best_m - self.resume_m < c.no_motion_m
+        little_motion = self.best_m - self.resume_m < c.explore_below_m
         if can_explore and direction == 1 and leading and self.stalled_s >= c.explore_after_s \
-                and (no_motion or not on_estimate):
+                and (little_motion or not on_estimate):
             return "explore"
         if self.stalled_s < c.stall_time_s or direction == 0:
             return None

@@ -93,7 +93,7 @@ def _handle_position_world(scene: SceneDescription, front: str) -> np.ndarray:
 
 
 def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS, progress=None,
-                    placement: str = "side") -> dict:
+                    placement: str = "side", base: str = "fixed") -> dict:
     """Run the trials; returns the JSON-ready results (per-trial records and the summary)."""
     from screwgraph.trials.open_trial import run_trial
     from screwgraph.trials.trial_config import TrialConfig
@@ -102,7 +102,7 @@ def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS,
     for i in range(trials):
         kind = kinds[i % len(kinds)]
         scene, front = trial_scene(np.random.default_rng([seed, i]), kind, placement)
-        result = run_trial(TrialConfig(scene=scene, front=front, prior=prior, seed=seed * 1000 + i))
+        result = run_trial(TrialConfig(scene=scene, front=front, prior=prior, base=base, seed=seed * 1000 + i))
         record = result.to_json_dict()
         record.pop("history", None)
         record.update(trial=i, kind=kind, front=front)
@@ -111,7 +111,7 @@ def run_full_system(trials: int, prior: str, seed: int = 0, kinds=DEFAULT_KINDS,
             progress(f"trial {i + 1}/{trials} {kind:7s} {'ok ' if record['success'] else 'FAIL'} "
                      f"({record.get('failure') or 'opened'}), est {record['joint_type_est']}")
     return {"prior": prior, "trials": trials, "seed": seed, "kinds": list(kinds), "placement": placement,
-            "records": records,
+            "base": base, "records": records,
             "summary": summarise(records)}
 
 
@@ -153,7 +153,7 @@ def markdown_table(results: dict) -> str:
     s = results["summary"]
     network = results["prior"] == "network"
     lines = [f"# Full-system experiment (prior: {results['prior']}, {results['trials']} trials, seed {results['seed']}, "
-             f"placement: {results.get('placement', 'side')})",
+             f"placement: {results.get('placement', 'side')}, base: {results.get('base', 'fixed')})",
              "",
              "| kind | successes | prior wrong | success with wrong prior | type right | mean TS | failures |"
              + (" vision failed |" if network else ""),
@@ -191,7 +191,7 @@ def run_from_args(args) -> int:
     def progress(message: str) -> None:
         print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
 
-    results = run_full_system(args.trials, args.prior, args.seed, kinds, progress, args.placement)
+    results = run_full_system(args.trials, args.prior, args.seed, kinds, progress, args.placement, args.base)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))

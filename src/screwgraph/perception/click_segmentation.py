@@ -11,7 +11,8 @@ Backends (:data:`BACKENDS`):
 * ``geometric``: the clicked part is taken to be planar, as a door, flap or drawer front is. The plane
   under the click is found, and the panel is the connected region of that plane at the foot of the
   click, bounded by depth steps and by the dark colour grooves of the gaps between fronts, with holes
-  filled and the handle added; see :mod:`~screwgraph.perception.plane_region`. The region growing runs
+  filled and the handle added; see :mod:`~screwgraph.perception.plane_region`. Where the colour
+  grooves leave an empty mask (a wood-grain texture is all dark lines), the depth steps alone bound it. The region growing runs
   on a crop around the click that grows until the mask keeps clear of its sides, which gives the whole
   image's mask at a fraction of the cost; see :mod:`~screwgraph.perception.segmentation_crop`.
 * ``oracle``: the pixels with the clicked pixel's id in ``frame.segmentation`` (a simulator's body ids).
@@ -24,7 +25,7 @@ is not available) with a one-line message, so that the caller can run without a 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,6 +82,9 @@ def segment_click(frame: RGBDFrame, u: float, v: float, backend: str = "geometri
     plane = None
     if backend == "geometric":
         mask, plane = geometric_mask(frame, ui, vi, config, where)
+        if config.use_colour_grooves and int((mask & (frame.depth_m > 0)).sum()) < config.min_pixels:
+            # A textured panel (wood grain) is all dark lines: then the depth steps alone bound it.
+            mask, plane = geometric_mask(frame, ui, vi, replace(config, use_colour_grooves=False), where)
     elif backend == "oracle":
         mask = _oracle_mask(frame, ui, vi, where)
     else:

@@ -71,7 +71,8 @@ def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: s
     a handle hits a bar that stands off its panel, and behind a panel edge there may be a larger plinth
     or floor: so the planes are taken in turn (most support first, among the pixels no earlier plane
     took), and a later one wins if it lies between the earlier one and the click and has at least
-    ``seed_min_support`` of the first one's support. Supports are counted on every other pixel of the
+    ``seed_min_support`` of the first one's support and is no narrower than a panel (the flat face of a
+    lever handle in front of its door is narrower: :data:`_MIN_PANEL_SPREAD_M`). Supports are counted on every other pixel of the
     window in each direction (a quarter of them); the chosen plane's pixels are all those on it.
     """
     n_hyp, offsets = _triangle_planes(points[window])
@@ -97,6 +98,8 @@ def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: s
         h = int(np.argmax(support))
         if support[h] == 0 or (first is not None and support[h] < cfg.seed_min_support * first):
             break
+        if first is not None and _narrow_spread(p[counted][free & on[:, h]]) < _MIN_PANEL_SPREAD_M:
+            break  # the face of a handle in front of the panel (a lever's), not a part
         first = support[h] if first is None else first
         h_chosen, limit, free = h, height[h], free & ~on[:, h]
     if h_chosen is None:  # the click is behind every plane: take the best supported one
@@ -105,6 +108,20 @@ def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: s
     if chosen.sum() < 3:
         raise PerceptionError(f"no plane around {where}: the surface there is not flat")
     return refit(p[chosen], sigma_m, cfg)
+
+
+#: The standard deviation of a nearer plane's pixels across its narrower direction must reach this for it
+#: to be a panel: 1.8 cm is a strip about 6 cm wide; the front face of robosuite's door lever (4 cm tall) is
+#: 1.2 cm, a drawer front filling the seed window about 4.6 cm.
+_MIN_PANEL_SPREAD_M = 0.018
+
+
+def _narrow_spread(points: np.ndarray) -> float:
+    """The standard deviation of ``points`` along their second principal direction (0 for < 3 points)."""
+    if len(points) < 3:
+        return 0.0
+    centred = points - points.mean(axis=0)
+    return float(np.linalg.svd(centred, compute_uv=False)[1] / math.sqrt(len(points)))
 
 
 def _triangle_planes(window_points: np.ndarray, n_side: int = 15) -> tuple[np.ndarray, np.ndarray]:

@@ -7,6 +7,7 @@ Usage:
     screwgraph open --prior network --click 300,310  # ... clicking that pixel (u = column, v = row)
     screwgraph open --scene examples/scene_default.toml --door front_d --video results/open.gif
     screwgraph open --object examples/objects/door.xml --handle-site handle --joint hinge
+    screwgraph open --object microwave.xml --handle-point 0.13,-0.28,0.19   # only a point: part and joint found
     screwgraph open --object examples/objects/drawer.xml --handle-site pull --object-pose 0.815,0,0.1,180
 
 Prints a summary (or one JSON object with ``--json``, keys in docs/cli.md). ``--video`` writes an
@@ -34,7 +35,14 @@ def add_parser(sub) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scene", default=None, help="scene file (.toml or .json, see docs/scenes.md); default: built in")
     src.add_argument("--object", default=None, help="your own MJCF articulated object (worldbody, assets beside it)")
-    p.add_argument("--handle-site", default=None, help="with --object: the site to grasp")
+    handle = p.add_mutually_exclusive_group()
+    handle.add_argument("--handle-site", default=None,
+                        help="with --object: a site at the handle; only its position is used unless --site-frame")
+    handle.add_argument("--handle-point", default=None, metavar="X,Y,Z",
+                        help="with --object: a point on the handle in the file's frame (metres, closed pose)")
+    p.add_argument("--site-frame", action="store_true",
+                   help="with --handle-site: trust the site's frame (z out of the part, x along the bar) and grasp "
+                        "there unless --grasp view")
     p.add_argument("--joint", default=None, help="with --object: the joint, used only to score the result")
     p.add_argument("--object-pose", default=None, help="with --object: x,y,z,yaw_deg of the object in the world")
     p.add_argument("--door", default="0", help="which front: index (0-based) or name (default 0)")
@@ -44,9 +52,13 @@ def add_parser(sub) -> None:
                    help="starting guess of the joint (default none; network: the vision prior from the camera)")
     p.add_argument("--click", default=None, metavar="U,V",
                    help="with --prior network: the pixel clicked on the camera image (default: the handle)")
-    p.add_argument("--grasp", choices=("site", "view"), default="site",
-                   help="grasp at the handle site (default) or where the camera's view at the click says (the "
-                        "handle found standing off the clicked part; the site then only scores the grasp)")
+    p.add_argument("--grasp", choices=("site", "view"), default=None,
+                   help="grasp at the handle site's frame or where the camera's view at the click says (the handle "
+                        "found standing off the clicked part; the site then only scores the grasp); default: view "
+                        "for --object without --site-frame, site otherwise")
+    p.add_argument("--base", choices=("fixed", "mobile"), default="fixed",
+                   help="fixed: the arm's base where the scene puts it (default); mobile: the arm on a wheeled "
+                        "platform that chooses where to stand before the approach (docs/simulation.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")
@@ -66,27 +78,34 @@ def _front_name(scene, door: str) -> str:
     return names[index]
 
 
-def parse_object_pose(text: str) -> tuple[tuple[float, float, float], float]:
+def _numbers(text: str, count: int, message: str) -> list[float]:
+    """``count`` finite comma-separated numbers, or InputError ``message`` (with the text given)."""
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         values = []
-    if len(values) != 4 or not np.all(np.isfinite(values)):
-        raise InputError(f"--object-pose must be four numbers x,y,z,yaw_deg; got {text!r}")
-    return (values[0], values[1], values[2]), values[3]
+    if len(values) != count or not np.all(np.isfinite(values)):
+        raise InputError(f"{message}; got {text!r}")
+    return values
+
+
+def parse_object_pose(text: str) -> tuple[tuple[float, float, float], float]:
+    x, y, z, yaw = _numbers(text, 4, "--object-pose must be four numbers x,y,z,yaw_deg")
+    return (x, y, z), yaw
+
+
+def parse_handle_point(text: str) -> tuple[float, float, float]:
+    """``--handle-point x,y,z``: a point in the object file's frame, metres."""
+    x, y, z = _numbers(text, 3, "--handle-point must be three numbers x,y,z (metres, in the object file's frame)")
+    return x, y, z
 
 
 def parse_click(text: str | None) -> tuple[float, float] | None:
     """``--click u,v``: a pixel (column, row) of the camera image, or None without the flag."""
     if text is None:
         return None
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 2 or not np.all(np.isfinite(values)):
-        raise InputError(f"--click must be two numbers u,v (the pixel's column and row); got {text!r}")
-    return values[0], values[1]
+    u, v = _numbers(text, 2, "--click must be two numbers u,v (the pixel's column and row)")
+    return u, v
 
 
 def trial_config_from_args(args):
@@ -95,18 +114,23 @@ def trial_config_from_args(args):
     from screwgraph.world.scene_io import load_scene
 
     # What the trial starts from and grasps, the same for a scene's front and an object of one's own.
-    common = dict(prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp, seed=args.seed)
+    common = dict(prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp, base=args.base,
+                  seed=args.seed)
     if args.object is None:
-        for flag in ("handle_site", "joint", "object_pose"):
-            if getattr(args, flag) is not None:
+        for flag in ("handle_site", "handle_point", "joint", "object_pose", "site_frame"):
+            if getattr(args, flag) not in (None, False):
                 raise InputError(f"--{flag.replace('_', '-')} needs --object FILE")
         scene = DEFAULT_SCENE if args.scene is None else load_scene(args.scene)
         return TrialConfig(scene=scene, front=_front_name(scene, args.door), **common)
-    if args.handle_site is None:
-        raise InputError("--object needs --handle-site NAME (the site of the handle to grasp)")
+    if args.handle_site is None and args.handle_point is None:
+        raise InputError("--object needs the handle: --handle-point X,Y,Z (a point on it, in the file's frame) or "
+                         "--handle-site NAME (a site there)")
+    if args.site_frame and args.handle_site is None:
+        raise InputError("--site-frame trusts a handle site's frame; it needs --handle-site NAME")
     pose = None if args.object_pose is None else parse_object_pose(args.object_pose)
-    return TrialConfig(object_file=args.object, handle_site=args.handle_site, object_joint=args.joint,
-                       object_pose=pose, **common)
+    point = None if args.handle_point is None else parse_handle_point(args.handle_point)
+    return TrialConfig(object_file=args.object, handle_site=args.handle_site, handle_point=point,
+                       site_frame=args.site_frame, object_joint=args.joint, object_pose=pose, **common)
 
 
 def unreachable_message(result) -> str:
@@ -124,8 +148,10 @@ def unreachable_message(result) -> str:
                 f"the robot base, {PLACEMENT_HEIGHT_RANGE_M[0]:g}-{PLACEMENT_HEIGHT_RANGE_M[1]:g} m high, its z axis "
                 "facing the robot), or leave --object-pose out to place it automatically")
     if result.object_placement == "automatic":
-        return (f"{where} after placing the object at --object-pose {result.object_pose_text()}; check that the "
-                "handle site's z axis points out of the part and its x along the bar, or place it with --object-pose")
+        check = ("check that the point is on the handle (with --site-frame: that the site's z axis points out of "
+                 "the part and its x along the bar)")
+        return (f"{where} after placing the object at --object-pose {result.object_pose_text()}; {check}, or place "
+                "it with --object-pose")
     return f"{where}; move the cabinet closer in the scene file (docs/scenes.md)"
 
 

@@ -51,6 +51,7 @@ from screwgraph.estimation.online_estimator import (
     OnlineArticulationEstimator,
     OnlineConfig,
 )
+from screwgraph.screw import JointType
 from screwgraph.trials.joint_limit_watch import JointLimitWatch
 from screwgraph.trials.trial_config import TrialConfig
 from screwgraph.trials.trial_result import TrialResult
@@ -65,6 +66,9 @@ from screwgraph.world.sim_world import SimWorld
 
 __all__ = ["run_trial"]
 
+#: A hinge that opens less than this (2 deg) gets a note: most likely a radian range read as degrees.
+TINY_HINGE_RANGE_RAD = float(np.deg2rad(2.0))
+
 
 @dataclass(frozen=True)
 class _NoCameraStep:
@@ -72,6 +76,12 @@ class _NoCameraStep:
 
     joint_limits: JointLimitWatch = field(default_factory=JointLimitWatch)
     events: tuple = ()
+
+
+def _compass(v) -> str:
+    """A direction of the object's frame in words: its largest component, e.g. '-y'."""
+    k = int(np.argmax(np.abs(v)))
+    return ("+" if v[k] > 0 else "-") + "xyz"[k]
 
 
 def run_trial(config: TrialConfig = TrialConfig(),
@@ -99,7 +109,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
         t_trial0, observation, camera_step, grasp_record = world.robot.time_s(), None, None, None
         if on_frame is not None:
             on_frame(world, 0.0)
-        if config.prior == "network" or config.grasp == "view":
+        if config.prior == "network" or config.grasp_source == "view":
             # Lazily: the camera step's module loads the flow network's torch, which other trials do without.
             from screwgraph.trials.network_prior import capture_view, grasp_from_view, observe_and_estimate
         if config.prior == "network":
@@ -108,14 +118,21 @@ def run_trial(config: TrialConfig = TrialConfig(),
             camera_step, guess = observation.camera, observation.guess
             if on_vision is not None:
                 on_vision(observation)
-        elif config.grasp == "view":
+        elif config.grasp_source == "view":
             camera_step = capture_view(world, T_world_handle, config, on_frame)
-        if config.grasp == "view":  # grasp where the view's geometry at the click says; the site only scores it
+        if config.grasp_source == "view":  # grasp where the view's geometry at the click says; the site only scores it
             grasp, grasp_record = grasp_from_view(camera_step.frame, camera_step.click_uv, T_world_handle)
             T_world_handle = grasp.T_world_handle
         if config.prior != "network":
             guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
                                edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
+        base_record = None
+        if config.base == "mobile":  # choose where to stand from the grasp and the guess, and stand there
+            from screwgraph.trials.base_step import stand_where_it_reaches
+
+            world, base_record = stand_where_it_reaches(world, T_world_handle, guess, config)
+            if on_frame is not None:
+                on_frame(world, world.robot.time_s() - t_trial0)
         estimator = OnlineArticulationEstimator(
             OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
                          max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
@@ -143,6 +160,15 @@ def run_trial(config: TrialConfig = TrialConfig(),
             opened, opened_final = estimated_opening(estimate, controller.T_world_grasp0, scorer.poses_world)
         notes = ["the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
             if world.handle_flipped(front) else []
+        if scorer.truth_known and world.front_joint_type(front) is JointType.REVOLUTE \
+                and world.front_range(front)[1] < TINY_HINGE_RANGE_RAD:
+            notes.append(f"the joint can open only {np.degrees(world.front_range(front)[1]):.2g} deg: MuJoCo reads "
+                         "angles in degrees unless the file says <compiler angle=\"radian\"/>, which a file written "
+                         "to be included in a radian model (robosuite's) leaves to that model")
+        if placement is not None and placement.handle is not None:
+            mark = placement.handle
+            notes.append(f"the handle at the point: on body {mark.body_name or '(unnamed)'!r}, moved by joint "
+                         f"{mark.joint_name!r}, a {mark.handle_shape} facing {_compass(mark.normal_obj)} in the file")
         front_kind = world.front_kind(front)
     finally:
         world.close()
@@ -183,4 +209,4 @@ def run_trial(config: TrialConfig = TrialConfig(),
         object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
         object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
         notes=notes, events=list(seen.events) + list(controller.events), history=controller.history,
-        vision=None if observation is None else observation.record, grasp=grasp_record)
+        vision=None if observation is None else observation.record, grasp=grasp_record, base=base_record)

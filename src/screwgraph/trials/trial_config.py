@@ -15,7 +15,7 @@ estimate (the largest value reached), the target then being set by the estimated
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,11 +24,15 @@ from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PRIOR_SOURCES
 from screwgraph.errors import InputError
 from screwgraph.noise_profile import MeasurementNoise
+from screwgraph.robots.mobile_base import MOBILE_BASE
 from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription
 from screwgraph.world.validation import check_finite
 
 #: Where a trial grasps: the object's handle site, or the geometry of the captured view at the click.
 GRASP_SOURCES = ("site", "view")
+#: How the robot stands: ``fixed`` where the scene puts its base, or ``mobile`` on the wheeled platform,
+#: which chooses where to stand before the approach (:mod:`screwgraph.control.base_placement`).
+BASES = ("fixed", "mobile")
 
 @dataclass(frozen=True)
 class TrialConfig:
@@ -39,8 +43,13 @@ class TrialConfig:
             its cabinets and objects).
         front: the front to open (None: the scene's first front; must be None with ``object_file``).
         object_file: an MJCF file whose articulated object is opened instead (see the module docstring).
-        handle_site: with ``object_file``: the site to grasp, named as in the file; its z axis points out
-            of the part (see docs/cli.md).
+        handle_site: with ``object_file``: the site at the handle, named as in the file. Only its position
+            is used (the part, the joint and the grasp are found from the point, see
+            :mod:`screwgraph.world.handle_point`), unless ``site_frame``.
+        handle_point: with ``object_file``, instead of ``handle_site``: the handle's point ``(x, y, z)`` in
+            the file's frame (metres, the object at its closed pose).
+        site_frame: with ``handle_site``: trust the site's frame (z out of the part, x along the bar, see
+            docs/cli.md) and grasp there by default, as before points were enough.
         object_joint: with ``object_file``: the joint that moves the handle, for scoring only (or None).
         object_pose: with ``object_file``: ``((x, y, z), yaw_deg)`` of the file's origin in the world, or
             None to place the handle in comfortable reach.
@@ -51,9 +60,16 @@ class TrialConfig:
             without a prior and ``TrialResult.vision`` says why).
         click_uv: with ``prior='network'`` or ``grasp='view'``: the clicked pixel ``(u, v)``; None: where the
             handle projects.
-        grasp: where the gripper grasps: ``site`` (the object's handle site, as given) or ``view`` (from the
+        grasp: where the gripper grasps: ``site`` (the handle site's frame, as given) or ``view`` (from the
             captured view's geometry at the click, :func:`~screwgraph.perception.handle_grasp.handle_grasp`;
             with any prior: a trial without the network prior then takes the camera step for it alone).
+            None (the default): ``view`` for an object given by a point (no ``site_frame``), else ``site``;
+            see :attr:`grasp_source`.
+        base: ``fixed`` (the arm's base where the scene puts it) or ``mobile``: the arm on the wheeled platform
+            (:mod:`screwgraph.robots.mobile_base`), starting at the scene's base (x, y, yaw); once the grasp
+            and the guess are known, the base pose is chosen so that the grasp and the predicted opening
+            paths stay inside the workspace (:func:`~screwgraph.control.base_placement.choose_base_pose`),
+            and the platform is put there (its drive is not simulated); it stays still while opening.
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -84,11 +100,14 @@ class TrialConfig:
     front: str | None = None
     object_file: str | None = None
     handle_site: str | None = None
+    handle_point: tuple[float, float, float] | None = None
+    site_frame: bool = False
     object_joint: str | None = None
     object_pose: tuple[tuple[float, float, float], float] | None = None
     prior: str = "none"
     click_uv: tuple[float, float] | None = None
-    grasp: str = "site"
+    grasp: str | None = None
+    base: str = "fixed"
     clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
@@ -111,7 +130,7 @@ class TrialConfig:
         if self.object_file is not None:
             self._check_object()
         else:
-            for name in ("handle_site", "object_joint", "object_pose"):
+            for name in ("handle_site", "handle_point", "object_joint", "object_pose"):
                 if getattr(self, name) is not None:
                     raise InputError(f"TrialConfig.{name} needs object_file")
             names = self.scene.front_names()
@@ -121,14 +140,16 @@ class TrialConfig:
                 raise InputError(f"unknown front {self.front!r}; fronts in the scene: {', '.join(names)}")
         if self.prior not in PRIOR_SOURCES:
             raise InputError(f"unknown prior {self.prior!r}; use one of {', '.join(PRIOR_SOURCES)}")
-        if self.grasp not in GRASP_SOURCES:
+        if self.grasp is not None and self.grasp not in GRASP_SOURCES:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
+        if self.base not in BASES:
+            raise InputError(f"unknown base {self.base!r}; use one of {', '.join(BASES)}")
         if not isinstance(self.clear_view, bool):
             raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
         if self.click_uv is not None:
-            if self.prior != "network" and self.grasp != "view":
+            if self.prior != "network" and self.grasp_source != "view":
                 raise InputError(f"a click (TrialConfig.click_uv, --click) needs prior 'network' or grasp 'view', not "
-                                 f"prior {self.prior!r} with grasp {self.grasp!r}")
+                                 f"prior {self.prior!r} with grasp {self.grasp_source!r}")
             try:
                 u, v = (float(c) for c in self.click_uv)
             except (TypeError, ValueError):
@@ -155,11 +176,30 @@ class TrialConfig:
             raise InputError(f"TrialConfig.object_file must be a path string, got {self.object_file!r}")
         if self.front is not None:
             raise InputError("TrialConfig.front must be None with object_file (the object is the front)")
-        if not isinstance(self.handle_site, str) or not self.handle_site:
-            raise InputError("an object needs the name of its handle site (TrialConfig.handle_site, --handle-site)")
+        if (self.handle_site is None) == (self.handle_point is None):
+            raise InputError("an object needs its handle, as a site (TrialConfig.handle_site, --handle-site NAME) or "
+                             "a point (TrialConfig.handle_point, --handle-point x,y,z), one of the two")
+        if self.handle_site is not None and (not isinstance(self.handle_site, str) or not self.handle_site):
+            raise InputError(f"TrialConfig.handle_site must be a site name, got {self.handle_site!r}")
+        if self.handle_point is not None:
+            try:
+                point = [float(v) for v in self.handle_point]
+            except (TypeError, ValueError):
+                point = []
+            if len(point) != 3:
+                raise InputError(f"TrialConfig.handle_point must be three numbers (x, y, z), got {self.handle_point!r}")
+            for name, value in zip("xyz", point):
+                check_finite("handle_point", name, value)
+        if not isinstance(self.site_frame, bool):
+            raise InputError(f"TrialConfig.site_frame must be True or False, got {self.site_frame!r}")
+        if self.site_frame and self.handle_site is None:
+            raise InputError("site_frame (--site-frame) trusts a handle site's frame; give the site (--handle-site)")
+        if self.grasp == "site" and not self.site_frame:
+            raise InputError("grasp 'site' grasps in the handle site's frame, which a point does not give; use grasp "
+                             "'view' (the default for an object) or trust the site's frame (--site-frame)")
         if self.object_joint is not None and (not isinstance(self.object_joint, str) or not self.object_joint):
             raise InputError(f"TrialConfig.object_joint must be a joint name or None, got {self.object_joint!r}")
-        if self.object_joint is None and self.prior not in ("none", "network"):
+        if self.object_joint is None and self.site_frame and self.prior not in ("none", "network"):
             raise InputError(f"prior {self.prior!r} is drawn from the true joint; give the object's joint "
                              "(--joint NAME) or use prior 'none'")
         if self.object_pose is not None:
@@ -170,6 +210,21 @@ class TrialConfig:
                     from None
             for name, value in zip(("x", "y", "z", "yaw_deg"), (x, y, z, yaw)):
                 check_finite("object_pose", name, value)
+
+    @property
+    def world_scene(self) -> SceneDescription:
+        """The scene the trial starts in: with a mobile base, the arm on its platform at the scene's (x, y, yaw)."""
+        if self.base == "fixed":
+            return self.scene
+        x, y, _ = self.scene.robot_base_position_world_m
+        return replace(self.scene, robot_base_position_world_m=(x, y, MOBILE_BASE.height_m), robot_platform=True)
+
+    @property
+    def grasp_source(self) -> str:
+        """Where the trial grasps: ``grasp``, or by default ``view`` for an object given by a point, else ``site``."""
+        if self.grasp is not None:
+            return self.grasp
+        return "view" if self.object_file is not None and not self.site_frame else "site"
 
     @property
     def frame_every(self) -> int:

@@ -20,6 +20,7 @@ import numpy as np
 
 from screwgraph.errors import InputError
 from screwgraph.world.cabinet import FrontSpec
+from screwgraph.world.handle_point import HANDLE_SITE
 from screwgraph.world.part_geometry import (
     FLIP_ABOUT_X,
     handle_z_points_into_part,
@@ -77,7 +78,8 @@ def object_front(model: mujoco.MjModel, data: mujoco.MjData, desc: SceneDescript
     if model.body_weldid[model.site_bodyid[site_id]] == 0:
         raise InputError(f"site {obj.handle_site!r} is on a part that cannot move (no joint between it and "
                          "the world); give the site of a handle on a door, drawer or lid", source=source)
-    flip = handle_z_points_into_part(model, data, site_id)
+    # A site found from a point (handle_point.HANDLE_SITE) has its z out of the part by construction.
+    flip = obj.handle_site != HANDLE_SITE and handle_z_points_into_part(model, data, site_id)
     geoms = _geoms_holding(model, data, site_id)
     if obj.joint is None:
         return ModelFront("unknown", site_id, None, geoms, flip, source=source)

@@ -12,6 +12,7 @@ import math
 import mujoco
 import numpy as np
 
+from screwgraph.world.handle_point import HandleMark
 from screwgraph.world.objects import load_object_spec
 from screwgraph.world.part_geometry import (
     FLIP_ABOUT_X,
@@ -29,8 +30,8 @@ from screwgraph.world.scene import ObjectPlacement
 PLACEMENT_REACH_M = 0.75
 PLACEMENT_HEIGHT_RANGE_M = (0.55, 0.85)
 
-def place_object_in_reach(path: str, handle_site: str, name: str,
-                          T_world_base: np.ndarray | None = None) -> ObjectPlacement:
+def place_object_in_reach(path: str, handle_site: str | None, name: str,
+                          T_world_base: np.ndarray | None = None, handle: HandleMark | None = None) -> ObjectPlacement:
     """A placement of the object file ``path`` whose handle the arm reaches comfortably.
 
     The object is turned about z so that its handle's z axis (out of the part, horizontally) points at
@@ -38,22 +39,30 @@ def place_object_in_reach(path: str, handle_site: str, name: str,
     (along the base's x) at its own height above the floor, clipped to ``PLACEMENT_HEIGHT_RANGE_M``: a
     low handle lifts the object, a high one lowers it but never puts the object's lowest point below the
     floor. A handle facing up or down keeps the object's own yaw. ``T_world_base`` defaults to the identity.
-    Raises InputError for a bad file or site.
+
+    With ``handle`` (a handle given as a point, :func:`~screwgraph.world.handle_point.locate_handle`), its
+    point and out-of-part direction are used instead of a site's frame (``handle_site`` is then ignored),
+    and the placement carries it. Raises InputError for a bad file or site.
     """
     T_world_base = np.eye(4) if T_world_base is None else T_world_base
     model = load_object_spec(path).compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    site_id = lookup_id(model, mujoco.mjtObj.mjOBJ_SITE, "site", handle_site, "", model.nsite, path)
-    T_obj_handle = site_pose(data, site_id)
-    if handle_z_points_into_part(model, data, site_id):
-        T_obj_handle[:3, :3] = T_obj_handle[:3, :3] @ FLIP_ABOUT_X
-    z = T_obj_handle[:3, 2]
+    if handle is not None:
+        p_handle, z = np.array(handle.point_obj), np.array(handle.normal_obj)
+    else:
+        site_id = lookup_id(model, mujoco.mjtObj.mjOBJ_SITE, "site", handle_site, "", model.nsite, path)
+        T_obj_handle = site_pose(data, site_id)
+        if handle_z_points_into_part(model, data, site_id):
+            T_obj_handle[:3, :3] = T_obj_handle[:3, :3] @ FLIP_ABOUT_X
+        p_handle, z = T_obj_handle[:3, 3], T_obj_handle[:3, 2]
     # Yaw in the base frame that turns the handle's horizontal z onto the base's -x (facing the robot).
     yaw = math.pi - math.atan2(z[1], z[0]) if math.hypot(z[0], z[1]) > 0.2 else 0.0
     c, s = math.cos(yaw), math.sin(yaw)
-    p_rotated = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ T_obj_handle[:3, 3]
-    corners = geom_corners_world(model, data, range(model.ngeom))
+    p_rotated = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ p_handle
+    # The file's own floor is left out of the scene (objects.add_object_file), and so of the lowest point.
+    corners = geom_corners_world(model, data, [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0
+                                               or model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE])
     lowest = float(corners[:, 2].min()) if len(corners) else 0.0
     lift = float(np.clip(p_rotated[2], *PLACEMENT_HEIGHT_RANGE_M)) - p_rotated[2]
     lift = max(lift, -lowest) if lift < 0 else lift
@@ -65,4 +74,4 @@ def place_object_in_reach(path: str, handle_site: str, name: str,
     # Rounded for a readable --object-pose; "+ 0.0" turns -0.0 into 0.0.
     position_world_m = tuple(round(float(v), 4) + 0.0 for v in position)
     return ObjectPlacement(path=str(path), name=name, position_world_m=position_world_m,
-                           yaw_deg=round(yaw_deg, 3) + 0.0)
+                           yaw_deg=round(yaw_deg, 3) + 0.0, handle=handle)

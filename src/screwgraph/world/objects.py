@@ -16,12 +16,20 @@ name prefixed by ``<name>/``. Mesh and texture files are resolved relative to th
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 
 from screwgraph.errors import InputError
+
+#: The robot's geoms' contype (:mod:`screwgraph.robots.iiwa14`). An object file's collision geoms follow
+#: its authors' convention (the Franka kitchen's have ``contype=0, conaffinity=1``, which our robot would
+#: pass through): attaching adds this bit to the conaffinity of every geom that collides with anything.
+ROBOT_CONTYPE = 2
+_SOLVER_OPTIONS = ("timestep", "integrator", "cone", "impratio", "solver", "iterations", "tolerance", "ls_iterations",
+                   "ls_tolerance", "noslip_iterations", "noslip_tolerance", "jacobian")
 
 
 @dataclass(frozen=True)
@@ -53,12 +61,28 @@ def load_object_spec(path: str | Path) -> mujoco.MjSpec:
 
 
 def add_object_file(spec: mujoco.MjSpec, path: str | Path, position_world_m=(0.0, 0.0, 0.0),
-                    yaw_deg: float = 0.0, name: str | None = None) -> PlacedObject:
+                    yaw_deg: float = 0.0, name: str | None = None,
+                    edit: Callable[[mujoco.MjSpec], None] | None = None) -> PlacedObject:
     """Attach the worldbody of the MJCF file ``path`` to ``spec`` at the given pose; names get ``name/``.
 
-    ``name`` defaults to the file's stem. Raises InputError for a missing or malformed file.
+    Every geom of the file that collides with anything also collides with the robot (:data:`ROBOT_CONTYPE`).
+    ``name`` defaults to the file's stem; ``edit(child_spec)``, if given, changes the file's spec before it is
+    attached (e.g. :func:`~screwgraph.world.handle_point.add_handle_site`). The file's own floor (a plane on its world body) is left out: the
+    scene has its floor, and the object may be lifted. Raises InputError for a missing or malformed file.
     """
     child = load_object_spec(path)
+    for geom in list(child.worldbody.geoms):
+        if geom.type == mujoco.mjtGeom.mjGEOM_PLANE:
+            child.delete(geom)
+    for geom in child.geoms:
+        if geom.contype or geom.conaffinity:  # a geom meant to touch things touches our robot too
+            geom.conaffinity |= ROBOT_CONTYPE
+    if edit is not None:
+        edit(child)
+    # Attaching keeps the scene's solver options and warns about each of the file's that differs (Meta-World's
+    # scenes set their own): the file's are the scene's from the start, so it need not.
+    for option in _SOLVER_OPTIONS:
+        setattr(child.option, option, getattr(spec.option, option))
     name = Path(path).stem if name is None else name
     placed = PlacedObject(name=name, source=str(path),
                           site_names=tuple(s.name for s in child.sites if s.name),

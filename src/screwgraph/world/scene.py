@@ -15,14 +15,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 import mujoco
 import numpy as np
 
 from screwgraph.errors import InputError
+from screwgraph.robots.mobile_base import MOBILE_BASE
 from screwgraph.world.cabinet import CabinetSpec, FrontSpec
 from screwgraph.world.cabinet_mjcf import add_cabinet
 from screwgraph.world.camera import CAMERA_NAME, D435_FOVY_DEG
+from screwgraph.world.handle_point import HandleMark, add_handle_site
 from screwgraph.world.objects import add_object_file
 from screwgraph.world.validation import check_finite, check_number, check_vector
 
@@ -69,6 +72,9 @@ class ObjectPlacement:
     name: str
     position_world_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_deg: float = 0.0
+    #: Where a handle given only as a point is (:func:`~screwgraph.world.handle_point.locate_handle`): it is
+    #: added to the object as the site ``handle_point.HANDLE_SITE``. Not part of scene files.
+    handle: HandleMark | None = None
 
     def __post_init__(self):
         if not isinstance(self.path, str) or not self.path:
@@ -89,9 +95,14 @@ class SceneDescription:
     robot_base_yaw_deg: float = 0.0
     timestep_s: float = 0.002
     objects: tuple[ObjectPlacement, ...] = ()
+    #: The arm stands on the wheeled platform of :mod:`screwgraph.robots.mobile_base` (a static box under
+    #: its base, which is then ``MOBILE_BASE.height_m`` up: give that as the base position's z).
+    robot_platform: bool = False
 
     def __post_init__(self):
         check_vector("robot_base", "position_m", self.robot_base_position_world_m)
+        if not isinstance(self.robot_platform, bool):
+            raise InputError(f"robot_base: platform must be true or false, got {self.robot_platform!r}")
         check_finite("robot_base", "yaw_deg", self.robot_base_yaw_deg)
         check_number("scene", "timestep_s", self.timestep_s, 0.0, 0.01)
         names = [c.name for c in self.cabinets] + self.front_names() + [o.name for o in self.objects]
@@ -182,6 +193,22 @@ def _attach_robot(spec: mujoco.MjSpec, desc: SceneDescription, robot_spec: mujoc
     frame.attach_body(base, ROBOT_PREFIX, "")
 
 
+def _add_platform(spec: mujoco.MjSpec, desc: SceneDescription) -> None:
+    """The mobile base's box, from the floor up to the arm's base (static; it touches the robot and objects)."""
+    x, y, z = desc.robot_base_position_world_m
+    if z <= 0.0:
+        raise InputError(f"robot_base: a platform needs the arm's base above the floor (z {z:g} m); "
+                         f"the mobile base mounts it {MOBILE_BASE.height_m:g} m up")
+    yaw = math.radians(desc.robot_base_yaw_deg)
+    centre_x = 0.5 * (MOBILE_BASE.front_m - MOBILE_BASE.back_m)
+    body = spec.worldbody.add_body(name="robot_platform", pos=[x + math.cos(yaw) * centre_x,
+                                                                y + math.sin(yaw) * centre_x, 0.5 * z],
+                                   quat=_yaw_quat(desc.robot_base_yaw_deg))
+    body.add_geom(name="robot_platform", type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[0.5 * (MOBILE_BASE.front_m + MOBILE_BASE.back_m), MOBILE_BASE.half_width_m, 0.5 * z],
+                  rgba=list(MOBILE_BASE.rgba))
+
+
 def build_scene_spec(desc: SceneDescription, robot_spec: mujoco.MjSpec | None = None) -> mujoco.MjSpec:
     """The scene as an editable ``MjSpec`` (compile it, or add more to it first).
 
@@ -200,8 +227,11 @@ def build_scene_spec(desc: SceneDescription, robot_spec: mujoco.MjSpec | None = 
     for cabinet in desc.cabinets:
         add_cabinet(spec, cabinet)
     for obj in desc.objects:
-        add_object_file(spec, obj.path, obj.position_world_m, obj.yaw_deg, name=obj.name)
+        edit = None if obj.handle is None else partial(add_handle_site, mark=obj.handle)
+        add_object_file(spec, obj.path, obj.position_world_m, obj.yaw_deg, name=obj.name, edit=edit)
     _add_camera(spec, desc.camera)
+    if desc.robot_platform:
+        _add_platform(spec, desc)
     if robot_spec is not None:
         _attach_robot(spec, desc, robot_spec)
     return spec

@@ -167,8 +167,10 @@ def scene_from_dict(data, source: str | None = None) -> SceneDescription:
     top = _Table(data, "", source, _TOP_KEYS)
     kwargs = {"timestep_s": top.get("timestep_s")} if "timestep_s" in data else {}
     if "robot_base" in data:
-        base = _Table(top.get("robot_base"), "robot_base", source, {"position_m": "vec3", "yaw_deg": "number"})
-        kwargs.update(base.kwargs({"position_m": "robot_base_position_world_m", "yaw_deg": "robot_base_yaw_deg"}))
+        base = _Table(top.get("robot_base"), "robot_base", source,
+                      {"position_m": "vec3", "yaw_deg": "number", "platform": "bool"})
+        kwargs.update(base.kwargs({"position_m": "robot_base_position_world_m", "yaw_deg": "robot_base_yaw_deg",
+                                   "platform": "robot_platform"}))
     if "camera" in data:
         camera = _Table(top.get("camera"), "camera", source, _CAMERA_KEYS)
         kwargs["camera"] = camera.build(CameraPlacement, **camera.kwargs(_CAMERA_FIELDS))
@@ -233,7 +235,8 @@ def scene_to_dict(desc: SceneDescription) -> dict:
     camera = {key: getattr(desc.camera, field) for key, field in _CAMERA_FIELDS.items()}
     out = {
         "timestep_s": desc.timestep_s,
-        "robot_base": {"position_m": list(desc.robot_base_position_world_m), "yaw_deg": desc.robot_base_yaw_deg},
+        "robot_base": {"position_m": list(desc.robot_base_position_world_m), "yaw_deg": desc.robot_base_yaw_deg,
+                       **({"platform": True} if desc.robot_platform else {})},
         "camera": {k: list(v) if isinstance(v, tuple) else v for k, v in camera.items()},
         "cabinets": [_cabinet_to_dict(c) for c in desc.cabinets],
     }

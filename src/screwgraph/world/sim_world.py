@@ -68,6 +68,8 @@ class SimWorld:
         if not isinstance(desc, SceneDescription):
             raise InputError(f"desc must be a SceneDescription, got {type(desc).__name__}")
         self.desc = desc
+        self._settings = dict(stiffness_nm_rad=stiffness_nm_rad, encoder_noise_rad=encoder_noise_rad, rng=rng,
+                              object_fronts=object_fronts)
         self.model = build_scene(desc, iiwa_spec())
         self.data = mujoco.MjData(self.model)
         self.robot = SimRobot(self.model, self.data, ROBOT_PREFIX, stiffness_nm_rad=stiffness_nm_rad,
@@ -84,6 +86,17 @@ class SimWorld:
         self._fronts = {f.name: cabinet_front(self.model, f) for c in desc.cabinets for f in c.fronts}
         for obj in object_fronts:
             self._fronts[obj.object_name] = object_front(self.model, self.data, desc, obj)
+
+    def moved_to(self, desc: SceneDescription) -> "SimWorld":
+        """A new world of ``desc`` (the same scene with the robot's base elsewhere), its clock carried on.
+
+        The arm starts at home with the gripper open, the parts closed; this world is closed. It is how a
+        mobile base's move is simulated: the drive itself is not.
+        """
+        moved = SimWorld(desc, **self._settings)
+        moved.data.time = self.data.time
+        self.close()
+        return moved
 
     def _qpos_addresses(self, robot_joint_names) -> np.ndarray:
         return np.array([self.model.jnt_qposadr[self.model.joint(ROBOT_PREFIX + n).id] for n in robot_joint_names])

@@ -1,0 +1,337 @@
+"""Where a mobile base stands to open a part: the grasp and the predicted opening paths inside the workspace.
+
+Usage::
+
+    hypotheses = opening_hypotheses(T_world_handle, guess.twist_world, guess.joint_type)
+    placement = choose_base_pose(T_world_handle, hypotheses, base_height_m=0.3)
+    print(placement.T_world_base, placement.summary())
+
+Before the approach, the robot knows the grasp (from the camera's view) and a guess of the joint (the
+prior; none at all with ``--prior none``). :func:`opening_hypotheses` turns that into the opening paths the
+part may take: the prior's own path, and the generic ways a front at a handle opens (hinged on either
+side, a flap up or down, a drawer, a slider either way), the prior's with the most weight. The base pose
+on the floor (x, y, yaw) is then chosen (:func:`choose_base_pose`) so that the arm reaches the grasp with
+its pre-grasp and follows each likely path with margin:
+
+1. **candidates** face the handle: the base's x within ``yaw_offsets_deg`` of the horizontal line to the
+   handle, ``distances_m`` in front of it and ``lateral_m`` to either side; a candidate whose platform
+   would stand on a path of the handle, or behind the part's face, is dropped;
+2. **a quick screen** ranks them by the wrist's reach at samples along every path (the iiwa's wrist centre
+   lies a fixed length behind the TCP along the approach, and must stay between the elbow's folded and
+   straight reach of the shoulder): the weight of the paths inside, then the smallest reach margin; the
+   best candidate of each distance from the handle goes first;
+3. **IK samples** decide among the best ``n_ik_candidates`` (up to ``max_ik_candidates`` while none has
+   every path inside): the pre-grasp and grasp
+   (:func:`~screwgraph.control.grasp_motions.plan_grasp`), then IK continued from the grasp along each path
+   to ``path_samples`` points, the rotations the grasp leaves free (about the bar, most of the closing
+   axis: ``OpeningConfig.free_rotation``) following the arm as the controller lets them; a path counts when every sample converges with every joint at least
+   ``min_joint_margin`` (a fraction of its range) from its limits. The most weight wins, then the
+   largest joint margin.
+
+The base stays still while opening (the paper's set-up). Units: metres, radians; frames: world.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from screwgraph.control.differential_ik import DifferentialIK
+from screwgraph.control.grasp_motions import follow_measured_rotation, grasp_candidates, plan_grasp
+from screwgraph.control.opening_config import OpeningConfig
+from screwgraph.control.opening_schedule import target_pose
+from screwgraph.control.robot_kinematics import RobotKinematics, arm_kinematics_model, base_pose_world
+from screwgraph.errors import InputError
+from screwgraph.robots.iiwa14 import HOME_Q_RAD
+from screwgraph.screw import JointType, twist_from_joint
+
+
+@dataclass(frozen=True)
+class JointHypothesis:
+    """One way the part may open: a normalised twist in the world, how far to open, and a weight."""
+
+    label: str
+    joint_type: JointType
+    twist_world: np.ndarray
+    extent: float  # rad or m
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class BasePlacementConfig:
+    """The candidates of :func:`choose_base_pose` and what counts as inside the workspace."""
+
+    distances_m: tuple[float, ...] = (0.55, 0.65, 0.75, 0.85, 0.95)
+    lateral_m: tuple[float, ...] = (-0.3, -0.15, 0.0, 0.15, 0.3)
+    yaw_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
+    path_samples: int = 3  #: IK points along each path after the grasp (at extent/3, 2/3, 1 for 3)
+    screen_samples: int = 6  #: wrist-reach points along each path in the quick screen
+    n_ik_candidates: int = 4  #: candidates the quick screen passes to the IK check ...
+    max_ik_candidates: int = 8  #: ... and more, up to this many, while none has every path inside
+    min_joint_margin: float = 0.01  #: of each joint's range, at every IK sample (the IK keeps 3 deg off the limits already)
+    reach_margin_m: float = 0.03  #: the wrist stays this far inside its reach in the screen
+    good_joint_margin: float = 0.05  #: a candidate with every path inside and this margin ends the search
+    ik_dt_s: float = 0.03  #: the IK's step here (the controller's is 0.01 s): three times fewer iterations
+    #: The platform's footprint around the arm's base (m: back, front, half width) and its clearance from
+    #: the handle's paths and the part's face.
+    footprint_m: tuple[float, float, float] = (0.55, 0.15, 0.3)
+    clearance_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class BasePlacement:
+    """The chosen base pose and why."""
+
+    T_world_base: np.ndarray
+    inside: tuple[str, ...]  # the hypotheses whose paths the arm follows from there (IK)
+    outside: tuple[str, ...]
+    joint_margin: float  # the smallest joint margin (fraction of range) over the grasp and the paths inside
+    n_candidates: int
+    n_ik_candidates: int
+    cpu_s: float
+    standoff_m: float = field(default=0.0)
+
+    @property
+    def position_world_m(self) -> tuple[float, float, float]:
+        return tuple(float(v) for v in self.T_world_base[:3, 3])
+
+    @property
+    def yaw_deg(self) -> float:
+        return math.degrees(math.atan2(self.T_world_base[1, 0], self.T_world_base[0, 0]))
+
+    def summary(self) -> str:
+        x, y, _ = self.position_world_m
+        outside = f"; outside: {', '.join(self.outside)}" if self.outside else ""
+        return (f"base placed at x {x:.2f}, y {y:.2f} m, yaw {self.yaw_deg:.0f} deg: the grasp and "
+                f"{len(self.inside)} of {len(self.inside) + len(self.outside)} predicted paths inside the "
+                f"workspace ({', '.join(self.inside) or 'none'}{outside}), joint margin "
+                f"{100 * self.joint_margin:.0f} % ({self.n_candidates} poses screened, {self.n_ik_candidates} "
+                f"checked by IK, {self.cpu_s:.1f} s)")
+
+
+#: The generic fronts a handle may belong to when there is no prior (and, with less weight, beside one):
+#: the hinge 35 cm to either side of the handle or 30 cm above or below it, in the face; a drawer; a slider.
+_HINGE_OFFSET_SIDE_M, _HINGE_OFFSET_FLAP_M, _FACE_DEPTH_M = 0.35, 0.30, 0.05
+
+
+def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior_type: JointType | None = None,
+                       target_rad: float = math.radians(60.0), target_m: float = 0.25,
+                       generic_weight: float = 0.25) -> list[JointHypothesis]:
+    """The paths a part with its handle at ``T_world_handle`` (z out of the part) may open along.
+
+    With a prior (a normalised revolute or prismatic twist), its path first with weight 1 and the generic
+    ones with ``generic_weight``; without, the generic ones with weight 1 each. Every twist is signed so
+    that the handle first moves out of the part.
+    """
+    T = np.asarray(T_world_handle, dtype=float)
+    p, n = T[:3, 3], T[:3, 2]
+    up = np.array([0.0, 0.0, 1.0])
+    side = np.cross(up, n)
+    if np.linalg.norm(side) < 0.3:  # a face looking up or down: its in-face directions are the handle's
+        side = T[:3, 0]
+    side /= np.linalg.norm(side)
+    vertical = np.cross(n, side)  # in the face
+    behind = p - _FACE_DEPTH_M * n
+    generic = [
+        ("hinged left", JointType.REVOLUTE, vertical, behind - _HINGE_OFFSET_SIDE_M * side, target_rad),
+        ("hinged right", JointType.REVOLUTE, vertical, behind + _HINGE_OFFSET_SIDE_M * side, target_rad),
+        ("flap down", JointType.REVOLUTE, side, behind - _HINGE_OFFSET_FLAP_M * vertical, target_rad),
+        ("flap up", JointType.REVOLUTE, side, behind + _HINGE_OFFSET_FLAP_M * vertical, target_rad),
+        ("drawer", JointType.PRISMATIC, n, None, target_m),
+        ("slider left", JointType.PRISMATIC, -side, None, target_m),
+        ("slider right", JointType.PRISMATIC, side, None, target_m),
+    ]
+    hypotheses = []
+    if prior_twist_world is not None and prior_type in (JointType.REVOLUTE, JointType.PRISMATIC):
+        xi = _outward(np.asarray(prior_twist_world, dtype=float), p, n)
+        hypotheses.append(JointHypothesis(f"prior ({prior_type.value})", prior_type, xi,
+                                          target_rad if prior_type is JointType.REVOLUTE else target_m, 1.0))
+    weight = generic_weight if hypotheses else 1.0
+    for label, joint_type, axis, point, extent in generic:
+        xi = _outward(twist_from_joint(joint_type, axis, point), p, n)
+        hypotheses.append(JointHypothesis(label, joint_type, xi, extent, weight))
+    return hypotheses
+
+
+def _outward(xi: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``xi`` or ``-xi``, whichever first moves ``p`` along ``n`` (out of the part); a slide in the face keeps its sign."""
+    velocity = xi[3:] + np.cross(xi[:3], p)
+    return -xi if float(velocity @ n) < -1e-9 else xi
+
+
+class _WristReach:
+    """The iiwa's wrist centre (joints 6 and 7 meet) a fixed length behind the TCP, and its reach from joint 2."""
+
+    def __init__(self):
+        model = arm_kinematics_model()
+        data = mujoco.MjData(model)
+        data.qpos[:] = HOME_Q_RAD
+        mujoco.mj_kinematics(model, data)
+        tcp = RobotKinematics().T_base_grasp(HOME_Q_RAD)
+        anchors = np.array(data.xanchor)
+        self.shoulder = anchors[1]  # joint 2 (base frame; the base at the identity)
+        self.tool_length = float(np.linalg.norm(tcp[:3, 3] - anchors[5]))
+        upper, fore = float(np.linalg.norm(anchors[3] - anchors[1])), float(np.linalg.norm(anchors[5] - anchors[3]))
+        elbow = math.radians(180.0 - 117.0)  # joint 4's range, less the IK's 3 deg: the most folded elbow
+        self.reach = (math.sqrt(upper**2 + fore**2 - 2 * upper * fore * math.cos(elbow)), upper + fore)
+
+    def margin(self, T_base_tcp: np.ndarray) -> float:
+        wrist = T_base_tcp[:3, 3] - self.tool_length * T_base_tcp[:3, 2]
+        r = float(np.linalg.norm(wrist - self.shoulder))
+        return min(r - self.reach[0], self.reach[1] - r)
+
+
+_WRIST: _WristReach | None = None
+
+
+def _wrist() -> _WristReach:
+    global _WRIST
+    if _WRIST is None:
+        _WRIST = _WristReach()
+    return _WRIST
+
+
+def _path(h: JointHypothesis, T_world_handle: np.ndarray, samples: int) -> list[np.ndarray]:
+    """Handle poses along the hypothesis at ``extent * k / samples``, k = 1..samples."""
+    return [target_pose(h.twist_world, h.extent * k / samples, T_world_handle) for k in range(1, samples + 1)]
+
+
+def _candidates(T_world_handle: np.ndarray, base_height_m: float, config: BasePlacementConfig,
+                facing_hint: np.ndarray | None) -> list[np.ndarray]:
+    p, n = T_world_handle[:3, 3], T_world_handle[:3, 2]
+    n_h = np.array([n[0], n[1], 0.0])
+    if np.linalg.norm(n_h) < 0.3:  # a part facing up or down: stand where the hint says
+        if facing_hint is None:
+            raise InputError("the handle faces up or down: give the side to stand on (facing_hint)")
+        n_h = np.array([facing_hint[0], facing_hint[1], 0.0])
+    n_h /= np.linalg.norm(n_h)
+    t_h = np.array([-n_h[1], n_h[0], 0.0])
+    facing = math.atan2(-n_h[1], -n_h[0])
+    out = []
+    for d in config.distances_m:
+        for lateral in config.lateral_m:
+            xy = p[:2] + d * n_h[:2] + lateral * t_h[:2]
+            for offset in config.yaw_offsets_deg:
+                out.append(base_pose_world((xy[0], xy[1], base_height_m), facing + math.radians(offset)))
+    return out
+
+
+def _platform_clear(T_world_base: np.ndarray, points: np.ndarray, face_point: np.ndarray, face_normal: np.ndarray,
+                    config: BasePlacementConfig) -> bool:
+    """Whether the platform's footprint keeps ``clearance_m`` from the handle's path and stays in front of the face."""
+    back, front, half_width = config.footprint_m
+    local = (points - T_world_base[:3, 3]) @ T_world_base[:3, :3]  # in the base frame
+    c = config.clearance_m
+    inside = (local[:, 0] > -back - c) & (local[:, 0] < front + c) & (np.abs(local[:, 1]) < half_width + c)
+    if inside.any():
+        return False
+    corners = np.array([[x, y, 0.0] for x in (-back, front) for y in (-half_width, half_width)])
+    corners_world = T_world_base[:3, 3] + corners @ T_world_base[:3, :3].T
+    n_h = np.array([face_normal[0], face_normal[1], 0.0])
+    if np.linalg.norm(n_h) < 0.3:
+        return True
+    n_h /= np.linalg.norm(n_h)
+    return bool(np.all((corners_world[:, :2] - face_point[:2]) @ n_h[:2] > c))
+
+
+def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesis], base_height_m: float,
+                     config: BasePlacementConfig = BasePlacementConfig(),
+                     opening: OpeningConfig = OpeningConfig(), facing_hint: np.ndarray | None = None) -> BasePlacement:
+    """The base pose from which the grasp and the most weight of ``hypotheses`` stay inside the workspace.
+
+    ``T_world_handle``: the grasp target (z out of the part). Raises InputError when no candidate reaches
+    the grasp with its pre-grasp.
+    """
+    cpu0 = time.process_time()
+    T_world_handle = np.asarray(T_world_handle, dtype=float)
+    wrist = _wrist()
+    screen_paths = {h.label: _path(h, T_world_handle, config.screen_samples) for h in hypotheses}
+    all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
+    candidates = [T for T in _candidates(T_world_handle, base_height_m, config, facing_hint)
+                  if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
+    screened = []
+    for T_world_base in candidates:
+        T_base_world = np.linalg.inv(T_world_base)
+        grasp_margin = wrist.margin(T_base_world @ grasp_candidates(T_world_handle)[0])
+        if grasp_margin < config.reach_margin_m:
+            continue
+        weight, smallest = 0.0, grasp_margin
+        for h in hypotheses:
+            margins = [wrist.margin(T_base_world @ grasp_candidates(T)[0]) for T in screen_paths[h.label]]
+            if min(margins) >= config.reach_margin_m:
+                weight += h.weight
+                smallest = min(smallest, min(margins))
+        screened.append(((round(weight, 6), smallest), T_world_base))
+    screened = _spread_over_distances(screened, T_world_handle)
+    best = None
+    lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
+    ik_paths = {h.label: _path(h, T_world_handle, config.path_samples) for h in hypotheses}
+    checked = 0
+    for rank, (_, T_world_base) in enumerate(screened[:config.max_ik_candidates]):
+        if rank >= config.n_ik_candidates and best is not None and not best[3]:
+            break  # the first ones already found a pose with every path inside
+        checked += 1
+        kinematics = RobotKinematics(T_world_base)
+        ik = DifferentialIK(kinematics, opening.ik)
+        planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,
+                             dt_s=config.ik_dt_s)
+        if planned is None:
+            continue
+        T_grasp, q_pre, standoff = planned
+        q_grasp, _ = ik.solve(q_pre, T_grasp, dt_s=config.ik_dt_s, max_steps=400, tolerance_m=2e-4,
+                              tolerance_rad=2e-3)
+        margin = _joint_margin(np.stack([q_grasp, q_pre]), lower, upper)
+        inside, outside, weight = [], [], 0.0
+        T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
+        for h in hypotheses:
+            q, ok, path_margin = q_grasp, True, 1.0
+            for T_handle in ik_paths[h.label]:
+                # As the controller commands it: the rotations the grasp leaves free follow the arm.
+                T_set = follow_measured_rotation(T_handle @ T_handle_grasp, kinematics.T_world_grasp(q),
+                                                 opening.planned_rotation_fraction)
+                q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
+                                        tolerance_rad=1e-2)
+                path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
+                if not converged or path_margin < config.min_joint_margin:
+                    ok = False
+                    break
+            if ok:
+                inside.append(h.label)
+                weight += h.weight
+                margin = min(margin, path_margin)
+            else:
+                outside.append(h.label)
+        score = (round(weight, 6), margin)
+        if best is None or score > best[0]:
+            best = (score, T_world_base, tuple(inside), tuple(outside), margin, standoff)
+        if not outside and margin >= config.good_joint_margin:
+            break  # every path inside with room to spare: no other pose can do better on weight
+    if best is None:
+        raise InputError(f"no base pose reaches the grasp at ({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) "
+                         f"m with its pre-grasp ({len(candidates)} poses on the floor screened, {checked} checked "
+                         "by IK)")
+    _, T_world_base, inside, outside, margin, standoff = best
+    return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside, joint_margin=float(margin),
+                         n_candidates=len(candidates), n_ik_candidates=checked, cpu_s=time.process_time() - cpu0,
+                         standoff_m=float(standoff))
+
+
+def _spread_over_distances(screened: list, T_world_handle: np.ndarray) -> list:
+    """The screened candidates in the order the IK check takes them: the best of each distance from the
+    handle first (the screen's reach margin cannot tell a drawer's folded elbow from a door's, and
+    distance is what decides it), then the rest, each group best first."""
+    screened = sorted(screened, key=lambda s: s[0], reverse=True)
+    seen, first, rest = set(), [], []
+    for item in screened:
+        distance = round(float(np.linalg.norm(item[1][:2, 3] - T_world_handle[:2, 3])), 2)
+        (rest if distance in seen else first).append(item)
+        seen.add(distance)
+    return first + rest
+
+
+def _joint_margin(qs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    return float(np.min(np.minimum(qs - lower, upper - qs) / (upper - lower)))

@@ -1,0 +1,152 @@
+"""The mobile base: the opening hypotheses, the chosen base pose, the platform in the world, and whole trials."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from screwgraph.cli import main
+from screwgraph.control.base_placement import BasePlacementConfig, choose_base_pose, opening_hypotheses
+from screwgraph.control.differential_ik import DifferentialIK
+from screwgraph.control.grasp_motions import plan_grasp
+from screwgraph.control.opening_config import OpeningConfig
+from screwgraph.control.robot_kinematics import RobotKinematics
+from screwgraph.errors import InputError
+from screwgraph.robots.iiwa14 import HOME_Q_RAD
+from screwgraph.robots.mobile_base import MOBILE_BASE
+from screwgraph.screw import JointType, point_velocity, twist_from_joint
+from screwgraph.world.scene import DEFAULT_SCENE, SceneDescription, build_scene
+from screwgraph.world.scene_io import load_scene, save_scene
+
+
+def _handle(position, facing=(-1.0, 0.0, 0.0)) -> np.ndarray:
+    """A vertical bar at ``position`` on a part facing ``facing`` (the handle's z)."""
+    z = np.asarray(facing, dtype=float) / np.linalg.norm(facing)
+    x = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = position
+    return T
+
+
+def test_every_hypothesis_first_moves_the_handle_out_of_the_part_or_along_the_face():
+    T = _handle((2.0, 1.0, 0.8))
+    hypotheses = opening_hypotheses(T)
+    assert [h.label for h in hypotheses] == ["hinged left", "hinged right", "flap down", "flap up", "drawer",
+                                             "slider left", "slider right"]
+    for h in hypotheses:
+        velocity = point_velocity(h.twist_world, T[:3, 3])
+        assert velocity @ T[:3, 2] >= -1e-9, h.label
+        assert h.weight == 1.0
+
+
+def test_a_prior_comes_first_with_all_the_weight_and_the_generic_fronts_with_less():
+    T = _handle((2.0, 1.0, 0.8))
+    # A prior pointing the wrong way (into the part) is turned round.
+    prior = -twist_from_joint(JointType.REVOLUTE, [0, 0, 1], [2.05, 1.35, 0.8])
+    hypotheses = opening_hypotheses(T, prior, JointType.REVOLUTE, generic_weight=0.25)
+    assert hypotheses[0].label == "prior (revolute)" and hypotheses[0].weight == 1.0
+    assert point_velocity(hypotheses[0].twist_world, T[:3, 3]) @ T[:3, 2] > 0
+    assert {h.weight for h in hypotheses[1:]} == {0.25}
+
+
+@pytest.mark.parametrize("height_m", [0.3, 0.9, 1.3])
+def test_the_chosen_base_faces_the_handle_keeps_clear_and_reaches_the_grasp(height_m):
+    T = _handle((2.0, 1.0, height_m))
+    config = BasePlacementConfig()
+    placement = choose_base_pose(T, opening_hypotheses(T), MOBILE_BASE.height_m, config)
+    x, y, z = placement.position_world_m
+    assert z == pytest.approx(MOBILE_BASE.height_m)
+    assert x < 2.0 - config.distances_m[0] + 1e-9  # in front of the part
+    assert abs(placement.yaw_deg) <= max(config.yaw_offsets_deg) + 1e-6  # facing it (the part faces -x)
+    assert placement.inside and set(placement.inside).isdisjoint(placement.outside)
+    # The grasp is reachable from there (checked again here, from scratch).
+    kinematics = RobotKinematics(placement.T_world_base)
+    ik = DifferentialIK(kinematics, OpeningConfig().ik)
+    assert plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T, OpeningConfig()) is not None
+    # The platform keeps its clearance from the handle.
+    local = np.linalg.inv(placement.T_world_base) @ np.append(T[:3, 3], 1.0)
+    assert local[0] > MOBILE_BASE.front_m + config.clearance_m
+
+
+def test_a_path_out_of_reach_is_reported_outside():
+    # A drawer pulled 25 cm straight at a base that may stand only 75 cm away: the elbow runs out.
+    T = _handle((2.0, 1.0, 0.6))
+    drawer = [h for h in opening_hypotheses(T) if h.label == "drawer"]
+    near = BasePlacementConfig(distances_m=(0.75,), lateral_m=(0.0,), yaw_offsets_deg=(0.0,))
+    far = BasePlacementConfig(distances_m=(0.95,), lateral_m=(0.0,), yaw_offsets_deg=(0.0,))
+    assert choose_base_pose(T, drawer, MOBILE_BASE.height_m, near).outside == ("drawer",)
+    assert choose_base_pose(T, drawer, MOBILE_BASE.height_m, far).inside == ("drawer",)
+
+
+def test_no_pose_reaches_a_handle_out_of_reach():
+    T = _handle((2.0, 1.0, 2.4))
+    with pytest.raises(InputError, match=r"no base pose reaches the grasp at \(2.00, 1.00, 2.40\) m"):
+        choose_base_pose(T, opening_hypotheses(T), MOBILE_BASE.height_m)
+
+
+def test_a_handle_facing_up_needs_a_side_to_stand_on():
+    T = _handle((2.0, 1.0, 0.5), facing=(0.0, 0.0, 1.0))
+    with pytest.raises(InputError, match="the handle faces up or down"):
+        choose_base_pose(T, opening_hypotheses(T), MOBILE_BASE.height_m)
+
+
+def test_the_platform_stands_under_the_arm_and_goes_through_scene_files(tmp_path):
+    desc = SceneDescription(cabinets=DEFAULT_SCENE.cabinets, robot_base_position_world_m=(0.1, 0.2, 0.3),
+                            robot_base_yaw_deg=90.0, robot_platform=True)
+    model = build_scene(desc)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    geom = model.geom("robot_platform").id
+    assert model.geom_size[geom][2] == pytest.approx(0.15)  # from the floor up to the arm's base
+    centre = data.geom_xpos[geom]
+    back_to_front = 0.5 * (MOBILE_BASE.front_m - MOBILE_BASE.back_m)
+    np.testing.assert_allclose(centre, [0.1, 0.2 + back_to_front, 0.15], atol=1e-9)  # yaw 90: x forward is +y
+    path = tmp_path / "scene.toml"
+    save_scene(desc, path)
+    assert load_scene(path).robot_platform is True
+    with pytest.raises(InputError, match="a platform needs the arm's base above the floor"):
+        build_scene(SceneDescription(cabinets=(), robot_platform=True))
+    with pytest.raises(InputError, match="platform must be true or false"):
+        SceneDescription(cabinets=(), robot_platform="yes")
+
+
+def test_an_unknown_base_mode_is_refused():
+    from screwgraph.trials.trial_config import TrialConfig
+
+    with pytest.raises(InputError, match="unknown base 'wheels'; use one of fixed, mobile"):
+        TrialConfig(base="wheels")
+
+
+@pytest.mark.slow
+def test_a_bottom_flap_the_fixed_arm_cannot_reach_opens_from_the_mobile_base():
+    # Full-system trial 2 of seed 1 (bottom flap, wrong prior): 'unreachable' with the arm fixed.
+    from screwgraph.experiments.full_system import trial_scene
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
+
+    scene, front = trial_scene(np.random.default_rng([1, 2]), "bottom")
+    fixed = run_trial(TrialConfig(scene=scene, front=front, prior="wrong", seed=1002))
+    mobile = run_trial(TrialConfig(scene=scene, front=front, prior="wrong", base="mobile", seed=1002))
+    assert fixed.failure == "unreachable" and fixed.base is None
+    assert mobile.success and mobile.limit_violations == 0 and mobile.velocity_violations == 0
+    assert mobile.base["mode"] == "mobile" and mobile.base["failure"] is None and mobile.base["moved_m"] > 0.05
+    assert mobile.base["inside"][0] == "prior (prismatic)"  # the wrong prior: a drawer
+    events = [e for _, e in mobile.events]
+    assert events.index("approach") >= 0 and mobile.sim_time_s > 0
+
+
+@pytest.mark.slow
+def test_open_with_a_mobile_base_says_where_it_stood(capsys):
+    code = main(["open", "--door", "3", "--base", "mobile", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["success"] and result["base"]["mode"] == "mobile"
+    x, y, z = result["base"]["position_m"]
+    assert z == pytest.approx(MOBILE_BASE.height_m) and math.isfinite(result["base"]["yaw_deg"])
+    assert result["base"]["summary"].startswith("base placed at x ")

@@ -1,0 +1,135 @@
+"""``screwgraph campaign``: the trials as functions of (seed, index), resuming, the report's taxonomy, Ray."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from screwgraph.cli import main
+from screwgraph.errors import InputError
+from screwgraph.experiments.campaign import TRIALS_FILE, ProgressBar, read_records, run_campaign
+from screwgraph.experiments.campaign_report import FAILURE_CLASSES, failure_class, summarise, write_report
+from screwgraph.experiments.campaign_trials import FOREIGN_EVERY, campaign_scene, campaign_trial
+from screwgraph.perception.point_cloud import pixels_from_points_cam
+from screwgraph.world.cabinet import FRONT_KINDS
+from screwgraph.world.registry_objects import available_registry_objects
+from screwgraph.world.sim_world import SimWorld
+
+
+def test_a_trial_is_a_function_of_the_seed_and_its_index():
+    assert campaign_trial(3, 17) == campaign_trial(3, 17)
+    assert campaign_trial(3, 17) != campaign_trial(4, 17)
+    kinds = [campaign_trial(0, i, foreign=False)["kind"] for i in range(12)]
+    assert kinds == list(FRONT_KINDS) * 2  # every kind the same share
+
+
+def test_every_row_of_every_kind_comes_up_and_the_target_is_of_its_kind():
+    specs = [campaign_trial(1, i, foreign=False) for i in range(120)]
+    rows = {(s["kind"], s["row"]) for s in specs}
+    assert {(k, 0) for k in FRONT_KINDS} <= rows and {(k, 1) for k in FRONT_KINDS} <= rows
+    for spec in specs[:6]:
+        keywords = campaign_scene(spec)
+        cabinet = keywords["scene"].cabinets[0]
+        target = next(f for row in cabinet.rows for f in row if f.name == keywords["front"])
+        assert target.kind == spec["kind"]
+        assert keywords["scene"].cabinet_of(keywords["front"]) is cabinet
+
+
+def test_the_target_faces_the_robots_start_and_the_camera_sees_its_handle():
+    spec = campaign_trial(2, 0, foreign=False)
+    keywords = campaign_scene(spec)
+    with SimWorld(keywords["scene"]) as world:
+        T = world.handle_pose_world(keywords["front"])
+        to_start = -T[:2, 3] / (T[:2, 3] ** 2).sum() ** 0.5
+        assert float(T[:2, 2] @ to_start) > 0.8  # within about 37 deg (the 30 deg jitter and the offset)
+        camera = world.camera
+        p_cam = np.linalg.inv(camera.T_world_cam()) @ np.append(T[:3, 3], 1.0)
+        (u, v), = pixels_from_points_cam(camera.K, p_cam[None, :3])
+        assert 40 <= u < 600 and 40 <= v < 440  # well inside the 640 x 480 image
+
+
+@pytest.mark.skipif(not available_registry_objects(), reason="no other project's objects installed "
+                    "(.ci/run installs gymnasium-robotics, metaworld and robosuite with --no-deps)")
+def test_every_eighth_trial_opens_another_projects_object():
+    spec = campaign_trial(0, FOREIGN_EVERY - 1)
+    assert spec["source"] == "foreign" and spec["kind"].startswith("foreign ")
+    assert 0.25 <= spec["handle_height_m"] <= 1.2
+
+
+def _record(index, success, failure=None, **extra):
+    return {"index": index, "kind": "left", "source": "cabinet", "row": 0, "success": success, "failure": failure,
+            "events": [], "spec": {"seed": 0, "prior": "none", "grasp": "site"}, **extra}
+
+
+def test_every_failure_falls_in_one_class_of_the_taxonomy(tmp_path):
+    records = [
+        _record(0, True),
+        _record(1, False, "error", error="RuntimeError: boom"),
+        _record(2, False, "error", error="PerceptionError: no handle stands off the part"),
+        _record(3, False, "unreachable", base={"failure": "no base pose reaches the grasp"}),
+        _record(4, False, "unreachable", events=[[1.0, "approach"]]),
+        _record(5, False, "unreachable", events=[[1.0, "open"]]),
+        _record(6, False, "grasp_failed"), _record(7, False, "slipped"), _record(8, False, "no_motion"),
+        _record(9, False, "stopped_short"), _record(10, False, "timeout"),
+    ]
+    classes = [failure_class(r) for r in records]
+    assert classes[0] is None
+    assert set(classes[1:]) == set(FAILURE_CLASSES)  # one trial per class, all of them
+    summary = write_report(records, tmp_path, {"seed": 0, "prior": "none", "grasp": "site", "trials": 11, "runs": []})
+    assert summary["unclassified"] == 0 and sum(summary["failures"].values()) == 10
+    report = (tmp_path / "report.md").read_text()
+    assert "* #5 left: **left the workspace**" in report and "RuntimeError: boom" in report
+    assert (tmp_path / "outcomes.png").stat().st_size > 0 and (tmp_path / "failures.png").stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text())["successes"] == 1
+
+
+def test_a_line_cut_short_by_an_interruption_is_dropped_and_another_campaigns_folder_refused(tmp_path):
+    good = json.dumps(_record(0, True))
+    (tmp_path / TRIALS_FILE).write_text(good + "\n" + good[:40])
+    assert [r["index"] for r in read_records(tmp_path)] == [0]
+    with pytest.raises(InputError, match="holds trials of another campaign"):
+        run_campaign(1, tmp_path, seed=5, prior="none", grasp="site", workers=1, progress=False)
+
+
+def test_the_progress_bar_counts_and_estimates(capsys):
+    import io
+
+    stream = io.StringIO()
+    bar = ProgressBar(10, 2, 2, stream=stream, width=10)
+    bar.update({"index": 2, "kind": "left", "success": False, "failure": "slipped"})
+    line = stream.getvalue().strip().splitlines()[-1]
+    assert line.startswith("[###.......] 3/10  ok 2  failed 1") and "last: #2 left slipped" in line
+
+
+def test_bad_campaign_flags_give_one_line(capsys, tmp_path):
+    assert main(["campaign", "--trials", "0", "--out", str(tmp_path)]) == 2
+    assert "--trials must be at least 1" in capsys.readouterr().err
+    assert main(["campaign", "--report-only", "--out", str(tmp_path / "empty")]) == 2
+    assert "no trials in" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_campaign_resumes_where_it_stopped(tmp_path):
+    first = run_campaign(1, tmp_path, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
+    assert first["trials"] == 1
+    second = run_campaign(2, tmp_path, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
+    assert second["trials"] == 2 and [r["index"] for r in read_records(tmp_path)] == [0, 1]
+    runs = json.loads((tmp_path / "runs.json").read_text())
+    assert [r["new_trials"] for r in runs] == [1, 1]
+    assert summarise(read_records(tmp_path))["unclassified"] == 0
+
+
+@pytest.mark.slow
+def test_the_same_trials_run_on_a_local_ray(tmp_path):
+    pytest.importorskip("ray", reason="the ray package is not installed (the test extra installs it)")
+    summary = run_campaign(2, tmp_path, seed=9, prior="none", grasp="site", ray_address="local", foreign=False,
+                           progress=False)
+    records = read_records(tmp_path)
+    assert sorted(r["index"] for r in records) == [0, 1] and summary["trials"] == 2
+    assert all(r.get("error") is None for r in records), [r.get("error") for r in records]
+    # A trial is a function of its spec: the same trial under Ray and locally gives the same outcome.
+    local = tmp_path / "local"
+    run_campaign(1, local, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
+    assert read_records(local)[0]["success"] == next(r for r in records if r["index"] == 0)["success"]
