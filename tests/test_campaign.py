@@ -9,7 +9,7 @@ import pytest
 
 from screwgraph.cli import main
 from screwgraph.errors import InputError
-from screwgraph.experiments.campaign import TRIALS_FILE, ProgressBar, read_records, run_campaign
+from screwgraph.experiments.campaign import TRIALS_FILE, ProgressBar, _end_with_newline, read_records, run_campaign
 from screwgraph.experiments.campaign_report import FAILURE_CLASSES, failure_class, summarise, write_report
 from screwgraph.experiments.campaign_trials import FOREIGN_EVERY, campaign_scene, campaign_trial
 from screwgraph.perception.point_cloud import pixels_from_points_cam
@@ -89,6 +89,11 @@ def test_a_line_cut_short_by_an_interruption_is_dropped_and_another_campaigns_fo
     good = json.dumps(_record(0, True))
     (tmp_path / TRIALS_FILE).write_text(good + "\n" + good[:40])
     assert [r["index"] for r in read_records(tmp_path)] == [0]
+    # Before appending, the cut line goes, so the next record starts a line of its own.
+    _end_with_newline(tmp_path / TRIALS_FILE)
+    with (tmp_path / TRIALS_FILE).open("a") as sink:
+        sink.write(json.dumps(_record(1, True)) + "\n")
+    assert [r["index"] for r in read_records(tmp_path)] == [0, 1]
     with pytest.raises(InputError, match="holds trials of another campaign"):
         run_campaign(1, tmp_path, seed=5, prior="none", grasp="site", workers=1, progress=False)
 

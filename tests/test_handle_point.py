@@ -90,8 +90,8 @@ def test_a_handle_at_the_panels_edge_still_faces_out_of_the_panel(tmp_path):
     np.testing.assert_allclose(mark.normal_obj, [0, -1, 0], atol=1e-9)
 
 
-def test_a_mesh_only_part_falls_back_to_the_directions_the_handle_is_seen_from(tmp_path):
-    # No box face: a panel made of a mesh; the rays' mean is within a few degrees of the true normal.
+def _mesh_door(tmp_path) -> str:
+    """A door whose panel is a mesh (a slab facing -y), with a capsule bar 4 cm in front of it."""
     (tmp_path / "slab.obj").write_text("".join(f"v {x} {y} {z}\n" for x in (0, 0.4) for y in (-0.01, 0.01)
                                                for z in (-0.25, 0.25))
                                        + "f 1 2 4 3\nf 5 7 8 6\nf 1 5 6 2\nf 3 4 8 7\nf 1 3 7 5\nf 2 6 8 4\n")
@@ -100,8 +100,21 @@ def test_a_mesh_only_part_falls_back_to_the_directions_the_handle_is_seen_from(t
       <body name="door" pos="0 0 0.5"><joint name="hinge" axis="0 0 1"/>
         <geom type="mesh" mesh="slab"/><geom name="bar" type="capsule" pos="0.3 -0.05 0" size="0.01 0.08"/>
       </body></worldbody></mujoco>""")
-    mark = locate_handle(str(path), point=(0.3, -0.05, 0.5))
+    return str(path)
+
+
+def test_a_mesh_panel_gives_its_bounding_box_face(tmp_path):
+    mark = locate_handle(_mesh_door(tmp_path), point=(0.3, -0.05, 0.5))
+    np.testing.assert_allclose(mark.normal_obj, [0, -1, 0], atol=1e-9)
+
+
+def test_in_front_of_no_face_the_directions_the_handle_is_seen_from_decide(tmp_path, monkeypatch):
+    import screwgraph.world.handle_point as handle_point
+
+    monkeypatch.setattr(handle_point, "_face_behind", lambda *args: None)
+    mark = locate_handle(_mesh_door(tmp_path), point=(0.3, -0.05, 0.5))
     assert float(np.dot(mark.normal_obj, [0, -1, 0])) > math.cos(math.radians(10.0))
+    assert abs(float(np.dot(mark.normal_obj, [0, -1, 0])) - 1.0) > 1e-6  # the rays' mean, not a box face
 
 
 @pytest.mark.parametrize("point, match", [

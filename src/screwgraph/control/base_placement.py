@@ -47,6 +47,7 @@ from screwgraph.control.opening_schedule import target_pose
 from screwgraph.control.robot_kinematics import RobotKinematics, arm_kinematics_model, base_pose_world
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import HOME_Q_RAD
+from screwgraph.robots.mobile_base import MOBILE_BASE
 from screwgraph.screw import JointType, twist_from_joint
 
 
@@ -78,7 +79,7 @@ class BasePlacementConfig:
     ik_dt_s: float = 0.03  #: the IK's step here (the controller's is 0.01 s): three times fewer iterations
     #: The platform's footprint around the arm's base (m: back, front, half width) and its clearance from
     #: the handle's paths and the part's face.
-    footprint_m: tuple[float, float, float] = (0.55, 0.15, 0.3)
+    footprint_m: tuple[float, float, float] = (MOBILE_BASE.back_m, MOBILE_BASE.front_m, MOBILE_BASE.half_width_m)
     clearance_m: float = 0.1
 
 

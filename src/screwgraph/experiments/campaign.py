@@ -46,13 +46,27 @@ def read_records(out: Path) -> list[dict]:
     return records
 
 
-def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str, out: Path) -> None:
+def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str, foreign: bool, out: Path) -> None:
+    """Every stored trial must be the trial this campaign would run at its index (same seed, prior, grasp,
+    foreign objects on or off, the same packages installed)."""
+    from screwgraph.experiments.campaign_trials import campaign_trial
+
     for r in records:
         spec = r.get("spec", {})
-        if (spec.get("seed"), spec.get("prior"), spec.get("grasp")) != (seed, prior, grasp):
-            raise InputError(f"{out / TRIALS_FILE} holds trials of another campaign (seed {spec.get('seed')}, prior "
-                             f"{spec.get('prior')!r}, grasp {spec.get('grasp')!r}); use another --out, or the same "
-                             "--seed, --prior and --grasp to resume it")
+        if spec != campaign_trial(seed, r["index"], prior, grasp, foreign):
+            raise InputError(f"{out / TRIALS_FILE} holds trials of another campaign (trial {r['index']}: seed "
+                             f"{spec.get('seed')}, prior {spec.get('prior')!r}, grasp {spec.get('grasp')!r}, "
+                             f"{spec.get('source')}); use another --out, or the same --seed, --prior, --grasp and "
+                             "--no-foreign, with the same object packages installed, to resume it")
+
+
+def _end_with_newline(path: Path) -> None:
+    """Cut a last line that an interruption left without its newline, so that appending starts a new line."""
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        path.write_bytes(data[:data.rfind(b"\n") + 1])
 
 
 class ProgressBar:
@@ -93,6 +107,7 @@ class ProgressBar:
 def run_local(specs: list[dict], workers: int, folder: str, on_record: Callable[[dict], None]) -> None:
     """Run the trials in a pool of ``workers`` processes (started fresh: each has its own MuJoCo and GL)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
 
     from screwgraph.experiments.campaign_trials import run_campaign_trial
@@ -101,10 +116,16 @@ def run_local(specs: list[dict], workers: int, folder: str, on_record: Callable[
         for spec in specs:
             on_record(run_campaign_trial(spec, folder))
         return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    try:
         futures = [pool.submit(run_campaign_trial, spec, folder) for spec in specs]
         for future in as_completed(futures):
             on_record(future.result())
+    except BrokenProcessPool as error:
+        raise InputError(f"a worker process died ({error}); the trials finished so far are in {TRIALS_FILE}: run "
+                         "the same command again to resume") from None
+    finally:  # on an interruption too: drop the queued trials instead of waiting for them
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_ray(specs: list[dict], address: str, folder: str, on_record: Callable[[dict], None]) -> dict:
@@ -141,8 +162,9 @@ def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "netw
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _end_with_newline(out / TRIALS_FILE)
     records = read_records(out)
-    _check_same_campaign(records, seed, prior, grasp, out)
+    _check_same_campaign(records, seed, prior, grasp, foreign, out)
     done = {r["index"] for r in records}
     wanted = range(trials) if indices is None else indices
     specs = [campaign_trial(seed, i, prior, grasp, foreign) for i in wanted if i not in done]
@@ -197,7 +219,8 @@ def add_parser(sub) -> None:
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run the trials as Ray tasks on this cluster ('local': start Ray on this machine)")
     p.add_argument("--no-foreign", action="store_true", help="only procedural cabinets, no other projects' objects")
-    p.add_argument("--report-only", action="store_true", help="write the report of the trials already in --out")
+    p.add_argument("--report-only", action="store_true",
+                   help="write the report of the trials already in --out (all of them; --trials is ignored)")
     p.add_argument("--out", default="results/campaign", help="folder for trials.jsonl, report.md and the plots")
 
 
@@ -215,7 +238,7 @@ def run_from_args(args) -> int:
         spec = records[0]["spec"]
         summary = write_report(sorted(records, key=lambda r: r["index"]), Path(args.out),
                                {"seed": spec["seed"], "prior": spec["prior"], "grasp": spec["grasp"],
-                                "trials": args.trials, "runs": _runs(Path(args.out), {"new_trials": 0})})
+                                "trials": len(records), "runs": _runs(Path(args.out), {"new_trials": 0})})
     else:
         summary = run_campaign(args.trials, args.out, args.seed, args.prior, args.grasp, args.workers, args.ray,
                                foreign=not args.no_foreign)

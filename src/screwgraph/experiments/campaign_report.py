@@ -38,11 +38,11 @@ def failure_class(record: dict) -> str | None:
     failure = record.get("failure")
     if failure == "error":
         return "no grasp from the view" if str(record.get("error", "")).startswith("PerceptionError") else "crashed"
-    if (record.get("base") or {}).get("failure"):
-        return "no base pose"
     if failure == "unreachable":
-        opened = any(event == "open" for _, event in record.get("events", []))
-        return "left the workspace" if opened else "unreachable before the grasp"
+        if any(event == "open" for _, event in record.get("events", [])):
+            return "left the workspace"
+        # The base stayed where it was because no pose reached the grasp, and then the approach failed.
+        return "no base pose" if (record.get("base") or {}).get("failure") else "unreachable before the grasp"
     return {"grasp_failed": "grasp failed", "slipped": "slipped", "no_motion": "no motion",
             "stopped_short": "stopped short", "timeout": "timeout"}.get(failure, "crashed")
 
@@ -65,7 +65,7 @@ def summarise(records: list[dict]) -> dict:
         k["prior_wrong"] += bool(r.get("prior_wrong"))
         k["vision_failed"] += bool((r.get("vision") or {}).get("failure"))
         if r.get("source") == "cabinet":
-            row = by_row.setdefault(r["row"], {"trials": 0, "successes": 0})
+            row = by_row.setdefault(r.get("row", r.get("spec", {}).get("row")), {"trials": 0, "successes": 0})
             row["trials"] += 1
             row["successes"] += bool(r.get("success"))
     n = len(records)

@@ -16,7 +16,9 @@ Usage::
   The cabinet stands anywhere in a 3 x 3 m area in front of the robot's start, 1.1-1.9 m away and up to
   0.8 m to either side, turned to face the start within 30 deg;
 * **another project's object** (every :data:`FOREIGN_EVERY`-th trial, when their packages are installed;
-  :mod:`screwgraph.world.registry_objects`): placed by the same rules, its handle 0.25-1.2 m high;
+  :mod:`screwgraph.world.registry_objects`): placed by the same rules, its handle 0.25-1.2 m high (higher
+  where the object would reach below the floor); grasped from the view (with ``grasp='site'``: at its
+  site's frame where it has a site);
 * the camera 1.1 m in front of the target's part, 0.5 m to its side and 1.3 m up, looking at the handle.
 
 The robot starts at the origin on its mobile base and chooses where to stand
@@ -145,10 +147,26 @@ def campaign_object(spec: dict, folder: Path):
     c, s = math.cos(math.radians(turn)), math.sin(math.radians(turn))
     p = np.array(mark.point_obj)
     p_turned = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]])
-    origin = (x - p_turned[0], y - p_turned[1], spec["handle_height_m"] - p_turned[2])
+    # The handle at its drawn height, unless that would put the object's lowest point below the floor.
+    z = max(spec["handle_height_m"] - p_turned[2], -_lowest_point_m(path))
+    origin = (x - p_turned[0], y - p_turned[1], z)
     camera = _camera_for(np.array([x, y]), yaw, spec["handle_height_m"])
     return {"object_file": path, **obj.handle, "object_joint": obj.joint, "object_pose": (origin, turn),
             "scene": SceneDescription(cabinets=(), camera=CameraPlacement(*camera))}
+
+
+def _lowest_point_m(path: str) -> float:
+    """The lowest point of the object file's geoms (its own floor planes left out), in its frame."""
+    import mujoco
+
+    from screwgraph.world.objects import load_object_spec
+    from screwgraph.world.part_geometry import geom_corners_world
+
+    model = load_object_spec(path).compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    corners = geom_corners_world(model, data, range(model.ngeom))
+    return float(corners[:, 2].min()) if len(corners) else 0.0
 
 
 def run_campaign_trial(spec: dict, folder: str | None = None) -> dict:
@@ -160,15 +178,18 @@ def run_campaign_trial(spec: dict, folder: str | None = None) -> dict:
     from screwgraph.trials.trial_config import TrialConfig
 
     start = time.perf_counter()
-    record = {"spec": spec, "index": spec["index"], "kind": spec["kind"], "source": spec["source"]}
+    record = {"spec": spec, "index": spec["index"], "kind": spec["kind"], "source": spec["source"],
+              "row": spec.get("row")}
     try:
+        grasp = {"grasp": spec["grasp"]}
         if spec["source"] == "cabinet":
             keywords = campaign_scene(spec)
-            record["row"] = spec["row"]
         else:
             keywords = campaign_object(spec, Path(folder or "results/campaign") / "wrappers")
-        config = TrialConfig(prior=spec["prior"], grasp=spec["grasp"], base="mobile",
-                             seed=spec["seed"] * 100_000 + spec["index"], **keywords)
+            if spec["grasp"] == "site":  # an object's site is trusted only when asked for; a point has none
+                grasp = {"grasp": "site", "site_frame": True} if "handle_site" in keywords else {"grasp": "view"}
+        config = TrialConfig(prior=spec["prior"], base="mobile", seed=spec["seed"] * 100_000 + spec["index"],
+                             **grasp, **keywords)
         result = run_trial(config).to_json_dict()
         result.pop("history", None)
         record.update(result, error=None)

@@ -81,8 +81,14 @@ def segment_click(frame: RGBDFrame, u: float, v: float, backend: str = "geometri
     grasp_cam = rays_cam_from_pixels(frame.K, np.array([[ui, vi]]))[0] * float(frame.depth_m[vi, ui])
     plane = None
     if backend == "geometric":
-        mask, plane = geometric_mask(frame, ui, vi, config, where)
-        if config.use_colour_grooves and int((mask & (frame.depth_m > 0)).sum()) < config.min_pixels:
+        try:
+            mask, plane = geometric_mask(frame, ui, vi, config, where)
+            empty = int((mask & (frame.depth_m > 0)).sum()) < config.min_pixels
+        except PerceptionError:
+            if not config.use_colour_grooves:
+                raise
+            empty = True
+        if empty and config.use_colour_grooves:
             # A textured panel (wood grain) is all dark lines: then the depth steps alone bound it.
             mask, plane = geometric_mask(frame, ui, vi, replace(config, use_colour_grooves=False), where)
     elif backend == "oracle":

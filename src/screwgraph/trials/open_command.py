@@ -51,7 +51,8 @@ def add_parser(sub) -> None:
     p.add_argument("--prior", choices=PRIOR_SOURCES, default="none",
                    help="starting guess of the joint (default none; network: the vision prior from the camera)")
     p.add_argument("--click", default=None, metavar="U,V",
-                   help="with --prior network: the pixel clicked on the camera image (default: the handle)")
+                   help="with --prior network or a grasp from the view: the pixel clicked on the camera image "
+                        "(default: where the handle projects)")
     p.add_argument("--grasp", choices=("site", "view"), default=None,
                    help="grasp at the handle site's frame or where the camera's view at the click says (the handle "
                         "found standing off the clicked part; the site then only scores the grasp); default: view "

@@ -17,8 +17,9 @@ point, it derives here from the file's geometry, with the object on its own at i
 * **a frame**, z out of the part and x along the handle, for the simulator's own uses only: placing the
   object so that the handle faces the robot, the sign of the joint that opens, and scoring the grasp.
   The out-of-part direction is the normal of the part's face that the handle stands on, straight behind
-  the point; where no box face is (meshes only), the mean of the directions from which a ray reaches the
-  handle itself (:data:`N_RAY_DIRECTIONS` over the sphere); x is the handle geom's longest extent across that
+  the point (a face of a geom's bounding box, meshes' included); where the point stands in front of no
+  such face, the mean of the directions from which a ray reaches the handle itself
+  (:data:`N_RAY_DIRECTIONS` over the sphere); x is the handle geom's longest extent across that
   direction (a knob's x is the world's vertical across it).
 
 The grasp the robot uses is not this frame: it comes from the camera view at the point
@@ -146,7 +147,11 @@ def add_handle_site(spec: mujoco.MjSpec, mark: HandleMark) -> None:
                   rgba=[1, 0.2, 0.2, 0], group=5)
     if mark.joint_name == UNNAMED_JOINT:
         joints = list(spec.joints)
-        joints[mark.joint_index].name = UNNAMED_JOINT
+        joint = joints[mark.joint_index] if mark.joint_index < len(joints) else None
+        if joint is None or joint.name or joint.type not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+            raise InputError(f"the object file changed: joint {mark.joint_index} is not the unnamed hinge or slide "
+                             "joint found at the handle", source=mark.source)
+        joint.name = UNNAMED_JOINT
 
 
 def _checked_point(point) -> np.ndarray:

@@ -21,6 +21,7 @@ line and the includes) into a folder of the caller's; nothing in the files is ed
 from __future__ import annotations
 
 import importlib.util
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,18 +64,23 @@ class RegistryObject:
         if self.wrapper == "kitchen":
             # As the kitchen's own scene (kitchen_env_model.xml) includes them, with its mesh and texture folders.
             items = root / "kitchen_assets" / "item_assets"
-            path.write_text(f"""<mujoco model="{self.name}">
+            text = (f"""<mujoco model="{self.name}">
   <compiler meshdir="{root / 'franka_assets' / 'meshes'}" texturedir="{root / 'kitchen_assets' / 'textures'}"/>
   <include file="{items / (self.name + '_asset.xml')}"/>
   <worldbody><include file="{items / (self.name + '_chain.xml')}"/></worldbody>
 </mujoco>
 """)
         else:  # robosuite's files are included into a model with angle="radian"; its textures are ../textures
-            path.write_text(f"""<mujoco model="{self.name}">
+            text = (f"""<mujoco model="{self.name}">
   <compiler angle="radian" texturedir="{root.parent}/"/>
   <include file="{root}"/>
 </mujoco>
 """)
+        # Written once, whole (several trials may want the same wrapper at the same time).
+        if not path.is_file() or path.read_text() != text:
+            temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            temporary.write_text(text)
+            os.replace(temporary, path)
         return str(path)
 
 
