@@ -8,6 +8,7 @@ Usage:
     screwgraph open --scene examples/scene_default.toml --door front_d --video results/open.gif
     screwgraph open --object examples/objects/door.xml --handle-site handle --joint hinge
     screwgraph open --object microwave.xml --handle-point 0.13,-0.28,0.19   # only a point: part and joint found
+    screwgraph open --door 3 --prior network --record results/trial.rrd    # then: rerun results/trial.rrd
     screwgraph open --object examples/objects/drawer.xml --handle-site pull --object-pose 0.815,0,0.1,180
 
 Prints a summary (or one JSON object with ``--json``, keys in docs/cli.md). ``--video`` writes an
@@ -64,6 +65,9 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")
     p.add_argument("--plot", default=None, help="write the estimate-over-time PNG here (default: beside --video)")
+    p.add_argument("--record", default=None, metavar="PATH.rrd",
+                   help="record the trial for the rerun viewer (cloud, mask, flow, prior, estimate over time, TCP "
+                        "path; needs rerun-sdk: pip install 'screwgraph[record]'); view it with: rerun PATH.rrd")
 
 
 def _front_name(scene, door: str) -> str:
@@ -178,17 +182,26 @@ def run_from_args(args) -> int:
     if args.video is not None and Path(args.video).suffix.lower() != ".gif":
         raise InputError(f"--video writes an animated GIF; give a path ending in .gif, not {args.video!r}")
     frames = []
+    recording = None
+    if args.record is not None:
+        from screwgraph.trials.trial_recording import TrialRecording
+
+        recording = TrialRecording(args.record)
 
     def on_frame(world, t: float) -> None:
         if args.video is not None:
             frames.append(world.camera.capture_rgb())
+        if recording is not None:
+            recording.on_frame(world, t)
 
-    result = run_trial(config, on_frame=on_frame)
+    result = run_trial(config, on_frame=on_frame, on_vision=None if recording is None else recording.on_vision)
+    if recording is not None:
+        recording.finish(result)
     if result.unreachable_before_grasp:
         raise InputError(unreachable_message(result))
     plot_path = args.plot or (None if args.video is None else str(Path(args.video).with_name(
         Path(args.video).stem + "_estimate.png")))
-    written = []
+    written = [] if recording is None else [str(recording.path)]
     if args.video is not None:
         written.append(str(write_gif(frames, args.video, VIDEO_FPS)))
     if plot_path is not None:
