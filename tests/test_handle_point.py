@@ -19,7 +19,8 @@ from screwgraph.world.scene import SceneDescription, build_scene_spec
 ROOT = Path(__file__).resolve().parents[1]
 DOOR = str(ROOT / "examples" / "objects" / "door.xml")
 DRAWER = str(ROOT / "examples" / "objects" / "drawer.xml")
-DOOR_BAR_CENTRE = (0.065, 0.14, 0.355)  # the door body at (0.002, -0.2, 0), its bar at (0.063, 0.34, 0.355)
+DOOR_BAR_CENTRE = (0.065, 0.14, 0.355)
+URDF_DOOR = str(ROOT / "tests" / "data" / "urdf_door.urdf")  # the same door written as a URDF  # the door body at (0.002, -0.2, 0), its bar at (0.063, 0.34, 0.355)
 
 
 def _panel_with_handle(tmp_path, handle_xml: str, joint_xml: str = '<joint name="hinge" axis="0 0 1"/>',
@@ -192,3 +193,33 @@ def test_attaching_a_file_drops_its_floor_and_makes_its_collision_geoms_touch_th
     assert model.geom_conaffinity[model.geom("k/collision").id] & ROBOT_CONTYPE
     assert model.geom_conaffinity[model.geom("k/visual").id] == 0 and model.geom_contype[model.geom("k/visual").id] == 0
 
+
+
+def test_a_urdf_door_is_found_and_placed_like_the_mjcf_one():
+    # MuJoCo fuses the URDF's fixed root link into the world: the site goes on the door by its name.
+    mark = locate_handle(URDF_DOOR, point=DOOR_BAR_CENTRE)
+    assert (mark.body_name, mark.joint_name, mark.handle_shape) == ("door", "hinge", "bar")
+    np.testing.assert_allclose(mark.normal_obj, [1, 0, 0], atol=1e-9)
+    placement = place_object_in_reach(URDF_DOOR, None, "urdf_door", handle=mark)
+    model = build_scene_spec(SceneDescription(cabinets=(), objects=(placement,))).compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    np.testing.assert_allclose(data.site_xpos[model.site(f"urdf_door/{HANDLE_SITE}").id][:2], [PLACEMENT_REACH_M, 0.0],
+                               atol=1e-9)
+
+
+def test_a_malformed_urdf_is_named_as_one(tmp_path):
+    path = tmp_path / "bad.urdf"
+    path.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(InputError, match="not a valid URDF model"):
+        locate_handle(str(path), point=(0, 0, 0))
+
+
+@pytest.mark.slow
+def test_a_urdf_door_opens_from_the_point_alone():
+    from screwgraph.trials.open_trial import run_trial
+    from screwgraph.trials.trial_config import TrialConfig
+
+    result = run_trial(TrialConfig(object_file=URDF_DOOR, handle_point=DOOR_BAR_CENTRE))
+    assert result.success and result.joint_type_true == "revolute" and result.joint_type_est == "revolute"
+    assert result.grasp["centre_error_m"] < 0.01

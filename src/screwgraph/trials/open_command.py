@@ -35,7 +35,8 @@ def add_parser(sub) -> None:
                        description="One closed-loop trial: grasp a handle and open the front with online estimation.")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--scene", default=None, help="scene file (.toml or .json, see docs/scenes.md); default: built in")
-    src.add_argument("--object", default=None, help="your own MJCF articulated object (worldbody, assets beside it)")
+    src.add_argument("--object", default=None,
+                     help="your own MJCF or URDF articulated object (a single object or a whole scene; assets beside it)")
     handle = p.add_mutually_exclusive_group()
     handle.add_argument("--handle-site", default=None,
                         help="with --object: a site at the handle; only its position is used unless --site-frame")

@@ -136,13 +136,16 @@ def locate_handle(path: str | Path, *, point=None, site: str | None = None) -> H
 
 def add_handle_site(spec: mujoco.MjSpec, mark: HandleMark) -> None:
     """Add :data:`HANDLE_SITE` (and a name for an unnamed joint) to ``spec``, the object file's spec."""
-    bodies = list(spec.bodies)
-    if not 0 < mark.body_index < len(bodies):
-        raise InputError(f"the object file changed: it has no body {mark.body_index}", source=mark.source)
-    body = bodies[mark.body_index]
-    if body.name != mark.body_name:
-        raise InputError(f"the object file changed: body {mark.body_index} is {body.name!r}, not "
-                         f"{mark.body_name!r}", source=mark.source)
+    # By name where the body has one: compiling may fuse static bodies (a URDF's root link), so the compiled
+    # index need not be the spec's.
+    body = spec.body(mark.body_name) if mark.body_name else None
+    if body is None:
+        bodies = list(spec.bodies)
+        if not mark.body_name and 0 < mark.body_index < len(bodies) and not bodies[mark.body_index].name:
+            body = bodies[mark.body_index]
+        else:
+            raise InputError(f"the object file changed: it has no body {mark.body_name or mark.body_index!r}",
+                             source=mark.source)
     body.add_site(name=HANDLE_SITE, pos=list(mark.pos_body), quat=list(mark.quat_body), size=[0.005, 0, 0],
                   rgba=[1, 0.2, 0.2, 0], group=5)
     if mark.joint_name == UNNAMED_JOINT:

@@ -48,7 +48,8 @@ class PlacedObject:
 
 
 def load_object_spec(path: str | Path) -> mujoco.MjSpec:
-    """Parse an MJCF file and check that it compiles on its own (so missing meshes are reported here)."""
+    """Parse an MJCF or URDF file (MuJoCo reads both; a URDF's root link is fixed to the world, its meshes are
+    found beside the file) and check that it compiles on its own (so missing meshes are reported here)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("object file not found", source=str(path))
@@ -56,7 +57,8 @@ def load_object_spec(path: str | Path) -> mujoco.MjSpec:
         spec = mujoco.MjSpec.from_file(str(path))
         spec.copy().compile()
     except ValueError as error:
-        raise InputError(f"not a valid MJCF model: {_first_line(error)}", source=str(path)) from None
+        kind = "URDF" if path.suffix.lower() == ".urdf" else "MJCF"
+        raise InputError(f"not a valid {kind} model: {_first_line(error)}", source=str(path)) from None
     return spec
 
 
