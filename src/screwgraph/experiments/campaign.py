@@ -156,7 +156,11 @@ def run_ray(specs: list[dict], address: str, folder: str, on_record: Callable[[d
 def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "network", grasp: str = "view",
                  workers: int | None = None, ray_address: str | None = None, foreign: bool = True,
                  progress: bool = True, indices: Iterable[int] | None = None) -> dict:
-    """Run (or resume) a campaign into ``out``; returns its summary (also written with the report)."""
+    """Run (or resume) a campaign into ``out``; returns its summary (also written with the report).
+
+    ``indices``: run only these trials of the campaign (e.g. to run some again after a fix) instead of
+    ``range(trials)``.
+    """
     from screwgraph.experiments.campaign_report import write_report
     from screwgraph.experiments.campaign_trials import campaign_trial
 
@@ -166,10 +170,12 @@ def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "netw
     records = read_records(out)
     _check_same_campaign(records, seed, prior, grasp, foreign, out)
     done = {r["index"] for r in records}
-    wanted = range(trials) if indices is None else indices
+    wanted = list(range(trials) if indices is None else indices)
     specs = [campaign_trial(seed, i, prior, grasp, foreign) for i in wanted if i not in done]
     workers = workers or min(2, os.cpu_count() or 1)
-    bar = ProgressBar(trials, len(done), sum(bool(r.get("success")) for r in records)) if progress else None
+    done_wanted = [r for r in records if r["index"] in set(wanted)]
+    bar = ProgressBar(len(wanted), len(done_wanted), sum(bool(r.get("success")) for r in done_wanted)) \
+        if progress else None
     run = {"workers": workers if ray_address is None else None, "ray": ray_address, "new_trials": len(specs)}
     with (out / TRIALS_FILE).open("a", encoding="utf-8") as sink:
         def on_record(record: dict) -> None:

@@ -150,7 +150,7 @@ def campaign_object(spec: dict, folder: Path):
     # The handle at its drawn height, unless that would put the object's lowest point below the floor.
     z = max(spec["handle_height_m"] - p_turned[2], -_lowest_point_m(path))
     origin = (x - p_turned[0], y - p_turned[1], z)
-    camera = _camera_for(np.array([x, y]), yaw, spec["handle_height_m"])
+    camera = _camera_for(np.array([x, y]), yaw, z + p_turned[2])  # at the handle, where it ended up
     return {"object_file": path, **obj.handle, "object_joint": obj.joint, "object_pose": (origin, turn),
             "scene": SceneDescription(cabinets=(), camera=CameraPlacement(*camera))}
 
