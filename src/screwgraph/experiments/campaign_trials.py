@@ -160,13 +160,12 @@ def _lowest_point_m(path: str) -> float:
     import mujoco
 
     from screwgraph.world.objects import load_object_spec
-    from screwgraph.world.part_geometry import geom_corners_world
+    from screwgraph.world.part_geometry import lowest_point_m
 
     model = load_object_spec(path).compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    corners = geom_corners_world(model, data, range(model.ngeom))
-    return float(corners[:, 2].min()) if len(corners) else 0.0
+    return lowest_point_m(model, data)
 
 
 def run_campaign_trial(spec: dict, folder: str | None = None) -> dict:

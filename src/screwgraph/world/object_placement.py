@@ -16,9 +16,9 @@ from screwgraph.world.handle_point import HandleMark
 from screwgraph.world.objects import load_object_spec
 from screwgraph.world.part_geometry import (
     FLIP_ABOUT_X,
-    geom_corners_world,
     handle_z_points_into_part,
     lookup_id,
+    lowest_point_m,
     site_pose,
 )
 from screwgraph.world.scene import ObjectPlacement
@@ -60,10 +60,7 @@ def place_object_in_reach(path: str, handle_site: str | None, name: str,
     yaw = math.pi - math.atan2(z[1], z[0]) if math.hypot(z[0], z[1]) > 0.2 else 0.0
     c, s = math.cos(yaw), math.sin(yaw)
     p_rotated = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ p_handle
-    # The file's own floor is left out of the scene (objects.add_object_file), and so of the lowest point.
-    corners = geom_corners_world(model, data, [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0
-                                               or model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE])
-    lowest = float(corners[:, 2].min()) if len(corners) else 0.0
+    lowest = lowest_point_m(model, data)  # planes (the file's own floor, left out of the scene) do not count
     lift = float(np.clip(p_rotated[2], *PLACEMENT_HEIGHT_RANGE_M)) - p_rotated[2]
     lift = max(lift, -lowest) if lift < 0 else lift
     R_world_base = T_world_base[:3, :3]

@@ -41,6 +41,12 @@ def geom_corners_world(model: mujoco.MjModel, data: mujoco.MjData, geoms) -> np.
     return np.concatenate(corners) if corners else np.zeros((0, 3))
 
 
+def lowest_point_m(model: mujoco.MjModel, data: mujoco.MjData) -> float:
+    """The lowest z of the model's geoms' bounding boxes (planes, such as a file's own floor, left out); 0 if none."""
+    corners = geom_corners_world(model, data, range(model.ngeom))
+    return float(corners[:, 2].min()) if len(corners) else 0.0
+
+
 def handle_z_points_into_part(model: mujoco.MjModel, data: mujoco.MjData, site_id: int) -> bool:
     """Whether the site's z axis points into its part rather than out of it (the convention).
 
