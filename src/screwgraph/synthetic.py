@@ -83,7 +83,7 @@ def sample_drawer(rng: np.random.Generator) -> JointTruth:
 
 def noisy_pose(T: gtsam.Pose3, noise: MeasurementNoise, rng: np.random.Generator) -> gtsam.Pose3:
     """``T`` perturbed by independent Gaussian noise: rotation (body frame) and position (world frame)."""
-    R = T.rotation().compose(gtsam.Rot3.Expmap(rng.normal(scale=noise.sigma_rotation_rad, size=3)))
+    R = T.rotation().compose(gtsam.Rot3.Expmap(rng.normal(scale=noise.rotation_sigmas_rad, size=3)))
     p = np.asarray(T.translation()) + rng.normal(scale=noise.sigma_position_m, size=3)
     return gtsam.Pose3(R, p)
 

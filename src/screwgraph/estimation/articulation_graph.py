@@ -94,7 +94,9 @@ def _kinematic_noise(settings: GraphSettings):
 @functools.lru_cache(maxsize=64)
 def _articulation_noise(settings: GraphSettings):
     r = settings.model_sigma_ratio
-    sigmas = np.r_[np.full(3, settings.noise.sigma_rotation_rad * r), np.full(3, settings.noise.sigma_position_m * r)]
+    # The model's constraint is tight about every axis: a tenth of the smallest measurement sigma.
+    rotation = float(np.min(settings.noise.rotation_sigmas_rad))
+    sigmas = np.r_[np.full(3, rotation * r), np.full(3, settings.noise.sigma_position_m * r)]
     return gtsam.noiseModel.Diagonal.Sigmas(sigmas)
 
 

@@ -68,6 +68,25 @@ def estimate_articulation(
                               twist_prior=prior)
 
 
+def drop_contradicted_prior(fits: dict[JointType, ModelFit], report_fits: dict[JointType, ModelFit],
+                            config: EstimatorConfig) -> tuple[dict[JointType, ModelFit], dict[str, float]]:
+    """``report_fits`` with each fit that the prior drags away from the data replaced by the prior-free one.
+
+    ``fits`` are the prior-free (maximum-likelihood) fits, ``report_fits`` the same models with the
+    prior. The second dict gives, per replaced model, how much the prior raised the data's cost (see
+    ``EstimatorConfig.prior_conflict_probability``). Fits without a known data cost are kept.
+    """
+    kept, rejected = dict(report_fits), {}
+    for model, fit in report_fits.items():
+        free = fits.get(model)
+        if free is None or fit is free or not (np.isfinite(fit.data_error) and np.isfinite(free.data_error)):
+            continue
+        rise = fit.data_error - free.data_error
+        if rise > config.prior_conflict_cost(model):
+            kept[model], rejected[model.value] = free, float(rise)
+    return kept, rejected
+
+
 def estimate_from_fits(
     fits: dict[JointType, ModelFit],
     first_position,
@@ -80,18 +99,26 @@ def estimate_from_fits(
     has_orientation: bool = True,
     report_fits: dict[JointType, ModelFit] | None = None,
     twist_prior: TwistPrior | None = None,
+    diagnostics: dict | None = None,
 ) -> ArticulationEstimate:
     """Select the joint type among fitted models and package the chosen fit.
 
     ``twist_prior`` (the affordance prior, if any) informs the ``evidence`` rule.
     ``type_rule``: ``"evidence"``, ``"bic"``, ``"paper"`` (needs a ``screw`` fit), or ``"fixed"``
     (``fits`` holds the one model to report; ``probabilities`` are passed through). The type is chosen
-    on ``fits``; the estimate reported is that type's fit in ``report_fits`` (default ``fits``). The
+    on ``fits``; the estimate reported is that type's fit in ``report_fits`` (default ``fits``), unless
+    the data contradict the prior in it (``drop_contradicted_prior``: then the prior-free fit). The
     twist covariance comes from ``joint_covariance`` (of the joint parameters and ``T_world_B``) when
-    given, else from the chosen fit's graph when ``covariance`` is True.
+    given, else from the chosen fit's graph when ``covariance`` is True. ``diagnostics`` (those of an
+    earlier selection, for the ``fixed`` rule) are passed through under the new ones.
     """
     report_fits = fits if report_fits is None else report_fits
-    diagnostics = {"bic": {m: f.bic for m, f in fits.items()}}
+    diagnostics = {**(diagnostics or {}), "bic": {m: f.bic for m, f in fits.items()}}
+    report_fits, rejected = drop_contradicted_prior(fits, report_fits, config)
+    if rejected:
+        diagnostics["prior_rejected"] = rejected
+    if twist_prior is not None and twist_prior.joint_type.value in rejected:
+        twist_prior = None  # the curvature it predicts is refuted too: back to the prior on hinge radii
     if type_rule == "evidence":
         joint_type, probs = select_by_evidence(fits, config.noise, has_orientation, config.type_evidence, type_prior,
                                                twist_prior, first_position)

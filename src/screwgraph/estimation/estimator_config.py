@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from scipy.stats import chi2
+
 from screwgraph.errors import InputError
 from screwgraph.estimation import articulation_graph as ag
 from screwgraph.estimation.type_evidence import TypeEvidenceConfig
@@ -25,6 +27,14 @@ class EstimatorConfig:
         type_evidence: priors and losses of the ``evidence`` rule.
         model_sigma_ratio: articulation factor sigma as a fraction of the measurement sigma.
         max_iterations: Levenberg-Marquardt iteration limit per start.
+        prior_conflict_probability: the affordance prior is dropped from a model's reported fit when it
+            raises the data's cost (``data_error``, GTSAM's half chi-square) above that of the prior-free
+            fit by more than half the chi-square quantile of this probability, with the model's degrees
+            of freedom (revolute 4, prismatic 2): the motion then contradicts the prior, and the estimate
+            follows the motion (see ``ArticulationEstimate.diagnostics['prior_rejected']``). A network
+            prior can be confidently wrong: measured on a campaign flap, a prior 125 deg off with 1 deg
+            standard deviations held the revolute fit at 18 times the prior-free cost. None keeps the
+            prior whatever the data say.
     """
 
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
@@ -33,10 +43,20 @@ class EstimatorConfig:
     type_evidence: TypeEvidenceConfig = field(default_factory=TypeEvidenceConfig)
     model_sigma_ratio: float = 0.1
     max_iterations: int = 50
+    prior_conflict_probability: float | None = 0.999
 
     def __post_init__(self):
         if self.type_rule not in TYPE_RULES:
             raise InputError(f"type_rule must be one of {', '.join(TYPE_RULES)}; got {self.type_rule!r}")
+        p = self.prior_conflict_probability
+        if p is not None and not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
+            raise InputError(f"prior_conflict_probability must lie strictly between 0 and 1 (or be None); got {p!r}")
+
+    def prior_conflict_cost(self, model) -> float:
+        """The rise of a fit's data cost, caused by the prior, beyond which the prior is dropped (inf: never)."""
+        if self.prior_conflict_probability is None:
+            return float("inf")
+        return 0.5 * float(chi2.ppf(self.prior_conflict_probability, df=ag.MODEL_DOF[model]))
 
     def graph_settings(self, position_only: bool) -> ag.GraphSettings:
         return ag.GraphSettings(self.noise, position_only, self.robust, self.model_sigma_ratio)

@@ -102,6 +102,27 @@ class IncrementalModel:
         self.latest, self._full, self.n = latest, None, indices[-1] + 1
         return True
 
+    def relinearize(self) -> bool:
+        """One iSAM2 step that relinearises every variable beyond the threshold, skip interval or not.
+
+        Between relinearisations (every ``relinearizeSkip`` updates) iSAM2's solution is one Gauss-Newton
+        step from a stale linearisation point; a model selection made on it can compare a converged model
+        with an unconverged one. Measured on a campaign flap (43 measurements): the revolute model's data
+        cost was 93 before this step and 17 after it, against the prismatic model's 69, and the type
+        selection had typed the hinge prismatic. False if the step failed (see :meth:`add`).
+        """
+        try:
+            self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], None, None, None, True)
+        except RuntimeError:
+            return False
+        latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(self.n - 1)]) if self.n > 1 \
+            else self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF])
+        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
+        if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
+            return False
+        self.latest, self._full = latest, None
+        return True
+
     def fit_now(self, with_error: bool = True) -> ModelFit:
         """The current solution as a ModelFit (``data_error`` NaN unless ``with_error``)."""
         return model_fit_from_values(self.model, self.settings, self.n, self.full_values(),

@@ -99,9 +99,12 @@ class OnlineArticulationEstimator:
         self._since_selection = 0
         self._stale = False
         self._chosen = JointType.RIGID
+        self._prior_rejected: set[JointType] = set()
         #: Wall-clock seconds of each graph update (selected measurements only), for benchmarks.
         self.update_times_s: list[float] = []
         self.batch_resolves = 0
+        #: Single-model refits of a state that had fallen behind the rigid fit (see ``_current_fits``).
+        self.repairs = 0
 
     @property
     def n_measurements(self) -> int:
@@ -217,30 +220,59 @@ class OnlineArticulationEstimator:
 
     def _select(self) -> None:
         """Bring every model up to date and re-select the joint type."""
-        if not self._catch_up(self._all_states(), self.n_measurements - 1):
+        if not self._catch_up(self._all_states(), self.n_measurements - 1) \
+                or not all(state.relinearize() for state in self._all_states()):
             self.solve_batch()
             return
         trajectory = self.trajectory()
         rigid = fit_rigid(trajectory, self.config.estimator)
-        fits = {JointType.RIGID: rigid, **{m: s.fit_now() for m, s in (self._ml_states or self._states).items()}}
+        fits = {JointType.RIGID: rigid, **self._current_fits(self._ml_states or self._states, rigid, self._ml_states)}
         report = fits if not self._ml_states else {
-            JointType.RIGID: rigid, **{m: s.fit_now(with_error=False) for m, s in self._states.items()}}
+            JointType.RIGID: rigid, **self._current_fits(self._states, rigid, False)}
         self._estimate = estimate_from_fits(fits, self._first_position, self.config.estimator.type_rule, self.type_prior,
                                             covariance=False, config=self.config.estimator,
                                             has_orientation=not self.position_only, report_fits=report,
                                             twist_prior=self.prior)
+        self._prior_rejected = {JointType(name) for name in self._estimate.diagnostics.get("prior_rejected", {})}
         self._chosen = self._estimate.joint_type
         self._since_selection = 0
         self._stale = False
+
+    def _current_fits(self, states: dict[JointType, IncrementalModel], rigid, prior_free: bool) -> dict:
+        """Each state's fit now; a state that explains the data worse than no motion at all is refitted.
+
+        A moving model contains the rigid one (every angle zero), so a data cost above the rigid fit's
+        means iSAM2 sits on a wrong branch of the angles, not that the model is wrong. Measured on a
+        campaign flap: after the last scheduled re-solve the revolute state's cost had grown to 2e7
+        (rigid: thousands, the revolute batch fit: 3.7), and the flap was typed prismatic. The refit is a
+        batch solve of that one model (``resolve_starts`` starts), which also rebuilds its iSAM2.
+        """
+        fits = {}
+        for model, state in states.items():
+            fit = state.fit_now()
+            if fit.data_error > rigid.data_error:
+                trajectory = self.trajectory()
+                starts = candidate_twists_world(trajectory) + [state.twist_world()]
+                state.reset(fit_joint_model(model, trajectory, self.config.estimator,
+                                            None if prior_free else self.prior, starts, self.config.resolve_starts))
+                self.repairs += 1
+                fit = state.fit
+            fits[model] = fit
+        return fits
+
+    def _reported_state(self, model: JointType) -> IncrementalModel:
+        """The model's state whose twist is reported: the prior-free twin where the data contradict the prior."""
+        return self._ml_states[model] if model in self._prior_rejected else self._states[model]
 
     def _refresh_estimate(self) -> None:
         """The chosen model's latest twist, without re-running model selection."""
         self._stale = False
         if self._chosen == JointType.RIGID:
             return
-        fit = self._states[self._chosen].fit_now(with_error=False)
+        fit = self._reported_state(self._chosen).fit_now(with_error=False)
         self._estimate = estimate_from_fits({self._chosen: fit}, self._first_position, "fixed",
-                                            None, covariance=False, probabilities=self._estimate.type_probabilities)
+                                            None, covariance=False, probabilities=self._estimate.type_probabilities,
+                                            diagnostics=self._estimate.diagnostics)
 
     def twist_world(self) -> np.ndarray | None:
         """The latest normalised spatial twist of the selected model (cheap: for a control loop)."""
@@ -248,7 +280,7 @@ class OnlineArticulationEstimator:
             return None
         if self._chosen == JointType.RIGID:
             return np.zeros(6)
-        xi_world = self._states[self._chosen].twist_world()
+        xi_world = self._reported_state(self._chosen).twist_world()
         sign = np.sign(self._estimate.twist_world @ xi_world) or 1.0
         return sign * xi_world / np.linalg.norm(xi_world[:3] if self._chosen == JointType.REVOLUTE else xi_world[3:])
 
@@ -260,7 +292,8 @@ class OnlineArticulationEstimator:
             self._refresh_estimate()
         if not covariance or self._estimate.joint_type is JointType.RIGID:
             return self._estimate
-        state = self._states[self._estimate.joint_type]
+        state = self._reported_state(self._estimate.joint_type)
         joint = state.isam.jointMarginalCovariance([ag.KEY_XI, ag.KEY_REF]).fullMatrix()
         return estimate_from_fits({state.model: state.fit_now(with_error=False)}, self._first_position, "fixed", None,
-                                  probabilities=self._estimate.type_probabilities, joint_covariance=joint)
+                                  probabilities=self._estimate.type_probabilities, joint_covariance=joint,
+                                  diagnostics=self._estimate.diagnostics)

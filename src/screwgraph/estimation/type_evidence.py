@@ -83,7 +83,8 @@ def curvature_sigma(travel_m: np.ndarray, noise: MeasurementNoise, has_orientati
     q = sagitta - basis @ np.linalg.lstsq(basis, sagitta, rcond=None)[0]
     information = float(q @ q) / noise.sigma_position_m**2
     if has_orientation:
-        information += float(s_centred @ s_centred) / noise.sigma_rotation_rad**2
+        # The hinge may turn about any measured axis: count the least informative one.
+        information += float(s_centred @ s_centred) / float(np.max(noise.rotation_sigmas_rad)) ** 2
     return float(1.0 / np.sqrt(information)) if information > 0.0 else np.inf
 
 

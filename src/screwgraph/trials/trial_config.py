@@ -81,9 +81,14 @@ class TrialConfig:
         measurement_noise: the estimator's noise model of one measured grasp pose. Encoders through
             forward kinematics are exact to 0.1 mm, but the grasp of a round bar is not rigid about the
             bar's axis: with a hinge parallel to the bar and a wrong estimate, the bar turns between the
-            pads and the measured orientation lags the front by up to about 10 deg. Hence 1 mm and 5 deg
-            (with the estimator's default 0.5 deg, the trials still succeed but need several costly
-            re-solves: 30-45 s of CPU instead of 4-8 s for the wrong-prior door and flap).
+            pads and the measured orientation lags the front by up to about 10 deg; about the closing
+            axis (a flap's hinge, with a vertical bar) the pads' torsional friction gives way too (measured
+            on a campaign flap: the gripper turned 5 deg while the flap turned 31 deg). Only the rotation
+            about the approach axis is held by the pads' geometry. Hence 1 mm, and 30, 30 and 5 deg about
+            the grasp's x (bar), y (closing) and z (approach): with 5 deg about every axis the lagging
+            orientation looked like a translation and the estimator typed flaps prismatic (30 of the 62
+            flaps with a vertical bar in the first campaign; with the estimator's default 0.5 deg, the
+            trials need several costly re-solves: 30-45 s of CPU instead of 4-8 s).
         max_resolve_measurements: the online estimator's last scheduled batch re-solve (its
             ``OnlineConfig.max_resolve_measurements``; iSAM2 alone beyond). A batch re-solve costs about
             0.8 s of CPU at 12 measurements and 10 s at 93 with a prior (mid-2020s x86 core), all of it
@@ -116,7 +121,8 @@ class TrialConfig:
     target_travel_fraction: float = 0.8
     noise_angle_deg: float = 15.0
     prior_sigma: float = DEFAULT_PRIOR_SIGMA
-    measurement_noise: MeasurementNoise = field(default_factory=lambda: MeasurementNoise(1e-3, float(np.deg2rad(5.0))))
+    measurement_noise: MeasurementNoise = field(
+        default_factory=lambda: MeasurementNoise(1e-3, tuple(float(v) for v in np.deg2rad([30.0, 30.0, 5.0]))))
     max_resolve_measurements: int = 20
     encoder_noise_rad: float = 0.0
     controller: OpeningConfig = field(default_factory=OpeningConfig)

@@ -27,12 +27,17 @@ from scipy.stats import chi2
 HUBER_INLIER_QUANTILE = 0.99
 
 
-def kinematic_noise(sigma_position_m: float, sigma_rotation_rad: float | None, robust: bool = True):
-    """The noise model of a pose (``sigma_rotation_rad`` given) or position-only measurement."""
+def kinematic_noise(sigma_position_m: float, sigma_rotation_rad, robust: bool = True):
+    """The noise model of a pose (``sigma_rotation_rad`` given) or position-only measurement.
+
+    ``sigma_rotation_rad``: one number, or three about the measured frame's x, y, z (the factor's
+    rotation error is ``Log(T_measured^-1 T)``, in that frame).
+    """
     if sigma_rotation_rad is None:
         sigmas = np.full(3, float(sigma_position_m))
     else:
-        sigmas = np.concatenate([np.full(3, float(sigma_rotation_rad)), np.full(3, float(sigma_position_m))])
+        rotation = np.broadcast_to(np.asarray(sigma_rotation_rad, dtype=float), (3,))
+        sigmas = np.concatenate([rotation, np.full(3, float(sigma_position_m))])
     gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     if not robust:
         return gaussian
