@@ -242,7 +242,8 @@ class OnlineArticulationEstimator:
         """Each state's fit now; a state that explains the data worse than no motion at all is refitted.
 
         A moving model contains the rigid one (every angle zero), so a data cost above the rigid fit's
-        means iSAM2 sits on a wrong branch of the angles, not that the model is wrong. Measured on a
+        means iSAM2 sits on a wrong branch of the angles, not that the model is wrong (for a state
+        without the prior). Measured on a
         campaign flap: after the last scheduled re-solve the revolute state's cost had grown to 2e7
         (rigid: thousands, the revolute batch fit: 3.7), and the flap was typed prismatic. The refit is a
         batch solve of that one model (``resolve_starts`` starts), which also rebuilds its iSAM2.
@@ -250,7 +251,10 @@ class OnlineArticulationEstimator:
         fits = {}
         for model, state in states.items():
             fit = state.fit_now()
-            if fit.data_error > rigid.data_error:
+            # Only a prior-free state: a wrong prior can hold its state's cost above the rigid fit's, and
+            # then drop_contradicted_prior reports the prior-free twin instead. (Refitting such states
+            # at every selection cost 80 s of CPU on a campaign door whose prior was rejected.)
+            if (prior_free or self.prior is None) and fit.data_error > rigid.data_error:
                 trajectory = self.trajectory()
                 starts = candidate_twists_world(trajectory) + [state.twist_world()]
                 state.reset(fit_joint_model(model, trajectory, self.config.estimator,
