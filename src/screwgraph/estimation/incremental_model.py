@@ -49,8 +49,9 @@ class IncrementalModel:
         # Checking every variable for relinearisation at every update costs more than it gains:
         # a converged twist moves by far less than the threshold per measurement.
         params.relinearizeSkip = 10
-        self.isam = gtsam.ISAM2(params)
-        self.isam.update(fit.graph, fit.values)
+        isam = gtsam.ISAM2(params)
+        isam.update(fit.graph, fit.values)  # may raise (an indeterminate system): then nothing has changed
+        self.isam = isam
         self.latest, self._full, self.fit = fit.values, fit.values, fit
         self.data = gtsam.NonlinearFactorGraph(fit.data)
         self.n = fit.thetas.size

@@ -257,8 +257,12 @@ class OnlineArticulationEstimator:
             if (prior_free or self.prior is None) and fit.data_error > rigid.data_error:
                 trajectory = self.trajectory()
                 starts = candidate_twists_world(trajectory) + [state.twist_world()]
-                state.reset(fit_joint_model(model, trajectory, self.config.estimator,
-                                            None if prior_free else self.prior, starts, self.config.resolve_starts))
+                try:
+                    state.reset(fit_joint_model(model, trajectory, self.config.estimator,
+                                                None if prior_free else self.prior, starts, self.config.resolve_starts))
+                except RuntimeError:  # an indeterminate system (measured once in a campaign): keep the state
+                    fits[model] = fit
+                    continue
                 self.repairs += 1
                 fit = state.fit
             fits[model] = fit
