@@ -95,9 +95,8 @@ class IncrementalModel:
                 self.isam.update()
         except RuntimeError:  # gtsam's IndeterminateLinearSystemException: the caller re-solves in batch
             return False
-        latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(indices[-1])])
-        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
-        if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
+        latest = self._finite_latest(indices[-1])
+        if latest is None:
             return False
         self.data.push_back(factors)
         self.latest, self._full, self.n = latest, None, indices[-1] + 1
@@ -116,13 +115,18 @@ class IncrementalModel:
             self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], None, None, None, True)
         except RuntimeError:
             return False
-        latest = self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF, ag.key_theta(self.n - 1)]) if self.n > 1 \
-            else self.isam.calculateEstimate([ag.KEY_XI, ag.KEY_REF])
-        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
-        if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix()))):
+        latest = self._finite_latest(self.n - 1)
+        if latest is None:
             return False
         self.latest, self._full = latest, None
         return True
+
+    def _finite_latest(self, k: int) -> gtsam.Values | None:
+        """iSAM2's joint parameters, ``T_world_B`` and angle ``k`` (if k >= 1); None if not finite."""
+        keys = [ag.KEY_XI, ag.KEY_REF] + ([ag.key_theta(k)] if k >= 1 else [])
+        latest = self.isam.calculateEstimate(keys)
+        xi, T = read_twist(self.model, latest, ag.KEY_XI), latest.atPose3(ag.KEY_REF)
+        return latest if np.all(np.isfinite(xi)) and np.all(np.isfinite(T.matrix())) else None
 
     def fit_now(self, with_error: bool = True) -> ModelFit:
         """The current solution as a ModelFit (``data_error`` NaN unless ``with_error``)."""

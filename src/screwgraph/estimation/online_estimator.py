@@ -226,9 +226,10 @@ class OnlineArticulationEstimator:
             return
         trajectory = self.trajectory()
         rigid = fit_rigid(trajectory, self.config.estimator)
-        fits = {JointType.RIGID: rigid, **self._current_fits(self._ml_states or self._states, rigid, self._ml_states)}
+        # The states without the prior: the twins if there is a prior, else the states themselves.
+        fits = {JointType.RIGID: rigid, **self._current_fits(self._ml_states or self._states, rigid, repair=True)}
         report = fits if not self._ml_states else {
-            JointType.RIGID: rigid, **self._current_fits(self._states, rigid, False)}
+            JointType.RIGID: rigid, **self._current_fits(self._states, rigid, repair=False)}
         self._estimate = estimate_from_fits(fits, self._first_position, self.config.estimator.type_rule, self.type_prior,
                                             covariance=False, config=self.config.estimator,
                                             has_orientation=not self.position_only, report_fits=report,
@@ -238,34 +239,32 @@ class OnlineArticulationEstimator:
         self._since_selection = 0
         self._stale = False
 
-    def _current_fits(self, states: dict[JointType, IncrementalModel], rigid, prior_free: bool) -> dict:
-        """Each state's fit now; a state that explains the data worse than no motion at all is refitted.
+    def _current_fits(self, states: dict[JointType, IncrementalModel], rigid, repair: bool) -> dict:
+        """Each state's fit now; with ``repair`` (prior-free states), one worse than no motion is refitted.
 
-        A moving model contains the rigid one (every angle zero), so a data cost above the rigid fit's
-        means iSAM2 sits on a wrong branch of the angles, not that the model is wrong (for a state
-        without the prior). Measured on a
-        campaign flap: after the last scheduled re-solve the revolute state's cost had grown to 2e7
-        (rigid: thousands, the revolute batch fit: 3.7), and the flap was typed prismatic. The refit is a
-        batch solve of that one model (``resolve_starts`` starts), which also rebuilds its iSAM2.
+        A moving model contains the rigid one (every angle zero), so a prior-free data cost above the
+        rigid fit's means iSAM2 sits on a wrong branch of the angles, not that the model is wrong.
+        Measured on a campaign flap: after the last scheduled re-solve the revolute state's cost had
+        grown to 2e7 (rigid: thousands, the revolute batch fit: 3.7), and the flap was typed prismatic.
+        The refit is a batch solve of that one model (``resolve_starts`` starts), which also rebuilds
+        its iSAM2. States with the prior are not repaired: a wrong prior can hold its state's cost above
+        the rigid fit's, and then drop_contradicted_prior reports the prior-free twin instead (refitting
+        such states at every selection cost 80 s of CPU on a campaign door whose prior was rejected).
         """
         fits = {}
         for model, state in states.items():
-            fit = state.fit_now()
-            # Only a prior-free state: a wrong prior can hold its state's cost above the rigid fit's, and
-            # then drop_contradicted_prior reports the prior-free twin instead. (Refitting such states
-            # at every selection cost 80 s of CPU on a campaign door whose prior was rejected.)
-            if (prior_free or self.prior is None) and fit.data_error > rigid.data_error:
-                trajectory = self.trajectory()
-                starts = candidate_twists_world(trajectory) + [state.twist_world()]
-                try:
-                    state.reset(fit_joint_model(model, trajectory, self.config.estimator,
-                                                None if prior_free else self.prior, starts, self.config.resolve_starts))
-                except RuntimeError:  # an indeterminate system (measured once in a campaign): keep the state
-                    fits[model] = fit
-                    continue
-                self.repairs += 1
-                fit = state.fit
-            fits[model] = fit
+            fits[model] = state.fit_now()
+            if not (repair and fits[model].data_error > rigid.data_error):
+                continue
+            trajectory = self.trajectory()
+            starts = candidate_twists_world(trajectory) + [state.twist_world()]
+            try:
+                state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts,
+                                            self.config.resolve_starts))
+            except RuntimeError:  # an indeterminate system (measured once in a campaign): keep the state
+                continue
+            self.repairs += 1
+            fits[model] = state.fit
         return fits
 
     def _reported_state(self, model: JointType) -> IncrementalModel:

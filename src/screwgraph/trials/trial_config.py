@@ -86,7 +86,7 @@ class TrialConfig:
             on a campaign flap: the gripper turned 5 deg while the flap turned 31 deg). Only the rotation
             about the approach axis is held by the pads' geometry. Hence 1 mm, and 30, 30 and 5 deg about
             the grasp's x (bar), y (closing) and z (approach): with 5 deg about every axis the lagging
-            orientation looked like a translation and the estimator typed flaps prismatic (30 of the 62
+            orientation looked like a translation and the estimator typed flaps prismatic (30 of the 65
             flaps with a vertical bar in the first campaign; with the estimator's default 0.5 deg, the
             trials need several costly re-solves: 30-45 s of CPU instead of 4-8 s).
         max_resolve_measurements: the online estimator's last scheduled batch re-solve (its
@@ -122,7 +122,7 @@ class TrialConfig:
     noise_angle_deg: float = 15.0
     prior_sigma: float = DEFAULT_PRIOR_SIGMA
     measurement_noise: MeasurementNoise = field(
-        default_factory=lambda: MeasurementNoise(1e-3, tuple(float(v) for v in np.deg2rad([30.0, 30.0, 5.0]))))
+        default_factory=lambda: MeasurementNoise(1e-3, np.deg2rad([30.0, 30.0, 5.0])))
     max_resolve_measurements: int = 20
     encoder_noise_rad: float = 0.0
     controller: OpeningConfig = field(default_factory=OpeningConfig)
