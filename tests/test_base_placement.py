@@ -44,14 +44,24 @@ def test_every_hypothesis_first_moves_the_handle_out_of_the_part_or_along_the_fa
         assert h.weight == 1.0
 
 
-def test_a_prior_comes_first_with_all_the_weight_and_the_generic_fronts_with_less():
+def test_a_prior_comes_first_and_outweighs_all_the_generic_fronts_together():
     T = _handle((2.0, 1.0, 0.8))
     # A prior pointing the wrong way (into the part) is turned round.
     prior = -twist_from_joint(JointType.REVOLUTE, [0, 0, 1], [2.05, 1.35, 0.8])
-    hypotheses = opening_hypotheses(T, prior, JointType.REVOLUTE, generic_weight=0.25)
+    hypotheses = opening_hypotheses(T, prior, JointType.REVOLUTE)
     assert hypotheses[0].label == "prior (revolute)" and hypotheses[0].weight == 1.0
     assert point_velocity(hypotheses[0].twist_world, T[:3, 3]) @ T[:3, 2] > 0
-    assert {h.weight for h in hypotheses[1:]} == {0.25}
+    assert [h.weight for h in hypotheses[1:]] == pytest.approx([0.5 / 7] * 7)
+    # A base pose that keeps only the prior's path inside beats one that keeps every generic path.
+    assert sum(h.weight for h in hypotheses[1:]) < hypotheses[0].weight
+    # Each path goes to the target plus the controller's lead: 3 cm at the hinge's lever of 35.4 cm ...
+    lever = math.hypot(0.05, 0.35)
+    assert hypotheses[0].extent == pytest.approx(math.radians(60.0) + 0.03 / lever)
+    # ... or along a slide.
+    assert [h.extent for h in hypotheses if h.label == "drawer"] == [pytest.approx(0.28)]
+    with_less = opening_hypotheses(T, prior, JointType.REVOLUTE, generic_total_weight=0.25, lead_m=0.0)
+    assert [h.weight for h in with_less[1:]] == pytest.approx([0.25 / 7] * 7)
+    assert with_less[0].extent == pytest.approx(math.radians(60.0))
 
 
 @pytest.mark.parametrize("height_m", [0.3, 0.9, 1.3])
@@ -76,7 +86,7 @@ def test_the_chosen_base_faces_the_handle_keeps_clear_and_reaches_the_grasp(heig
 def test_a_path_out_of_reach_is_reported_outside():
     # A drawer pulled 25 cm straight at a base that may stand only 75 cm away: the elbow runs out.
     T = _handle((2.0, 1.0, 0.6))
-    drawer = [h for h in opening_hypotheses(T) if h.label == "drawer"]
+    drawer = [h for h in opening_hypotheses(T, lead_m=0.0) if h.label == "drawer"]
     near = BasePlacementConfig(distances_m=(0.75,), lateral_m=(0.0,), yaw_offsets_deg=(0.0,))
     far = BasePlacementConfig(distances_m=(0.95,), lateral_m=(0.0,), yaw_offsets_deg=(0.0,))
     assert choose_base_pose(T, drawer, MOBILE_BASE.height_m, near).outside == ("drawer",)

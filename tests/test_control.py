@@ -553,3 +553,33 @@ def test_ik_solve_reaches_a_far_grasp_that_the_posture_task_alone_leaves_short()
     q_solved, ok = ik.solve(HOME_Q_RAD, T_grasp, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
     assert ok and pose_error(ik.kinematics.T_world_grasp(q_solved), T_grasp)[0] <= 2e-4
     assert np.all(q_solved >= JOINT_LIMITS.lower_rad) and np.all(q_solved <= JOINT_LIMITS.upper_rad)
+
+
+def _stalled_controller(tracking_error_m: float):
+    from types import SimpleNamespace
+
+    turned = []
+    schedule = SimpleNamespace(direction=1, theta=0.5, turn_back=lambda: turned.append(True))
+    stall = SimpleNamespace(check=lambda *args, **kwargs: "end_stop")
+    controller = SimpleNamespace(config=OpeningConfig(), _stall=stall, _schedule=schedule, theta_measured=0.45,
+                                 explorations=0, twist_source="estimate", events=[], _outcome=None,
+                                 tracking_error_m=tracking_error_m)
+    return controller, turned
+
+
+def test_a_stall_while_the_arm_lags_its_set_point_is_the_workspace_edge_not_an_end_stop():
+    # Campaign seed 4, top flaps 74 and 86: the elbow straight, the IK's own pose 1-2 cm short of its
+    # set point, the grasp stalled: that was reported as an end stop ('stopped short').
+    lagging, turned = _stalled_controller(0.015)
+    CompliantOpening._check_stall(lagging, 5.0, np.eye(4), 0.1)
+    assert lagging._outcome == "unreachable" and not turned
+    assert "1.5 cm short of its set point: the path leaves the workspace" in lagging.events[-1][1]
+    # The part at its end stop: the set point itself is reached, the part holds the grasp back.
+    held, turned = _stalled_controller(0.0005)
+    CompliantOpening._check_stall(held, 5.0, np.eye(4), 0.1)
+    assert held._outcome is None and turned == [True] and held.events[-1][1] == "end stop"
+
+
+def test_the_end_stop_tracking_threshold_must_be_positive():
+    with pytest.raises(InputError, match="OpeningConfig.end_stop_tracking_m must be a positive number, got 0"):
+        OpeningConfig(end_stop_tracking_m=0)

@@ -337,6 +337,55 @@ def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
     assert np.all(np.isfinite(est.twist_world()))
 
 
+def test_a_rebuild_that_cholesky_cannot_factor_falls_back_to_qr_and_keeps_it(monkeypatch):
+    """Campaign seed 4, trial 94 (a drawer): the revolute model's batch fit had its hinge 300 m away
+    (Jacobian condition 3e7), iSAM2's Cholesky called it indeterminate and the trial crashed. Here a
+    Cholesky that always fails stands in for that conditioning: the rebuild must succeed with QR."""
+    import screwgraph.estimation.incremental_model as incremental
+
+    real = incremental.gtsam.ISAM2
+
+    class CholeskyFails:
+        def __init__(self, params):
+            self.cholesky = params.getFactorization() == "CHOLESKY"
+            self.isam = real(params)
+
+        def update(self, *args):
+            if self.cholesky:
+                raise RuntimeError("Indeterminate linear system detected while working near variable x0")
+            return self.isam.update(*args)
+
+        def __getattr__(self, name):
+            return getattr(self.isam, name)
+
+    monkeypatch.setattr(incremental.gtsam, "ISAM2", CholeskyFails)
+    feed = _DoorFeed(4, 30.0, 400)
+    est = feed.until(30)  # batch re-solves, selections and iSAM2 updates, all on QR
+    assert all(s.factorization == "QR" for s in est._all_states())
+    assert est.estimate().joint_type is JointType.REVOLUTE
+    assert _similarity(est.twist_world(), feed.truth) > 0.95
+
+
+def test_a_rebuild_that_even_qr_cannot_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
+    import screwgraph.estimation.incremental_model as incremental
+
+    est = _DoorFeed(4, 30.0, 400).until(20)
+    state = est._states[JointType.REVOLUTE]
+    before = (state.isam, state.fit, state.n)
+
+    class AlwaysFails:
+        def __init__(self, params):
+            pass
+
+        def update(self, *args):
+            raise RuntimeError("Indeterminate linear system detected while working near variable x0")
+
+    monkeypatch.setattr(incremental.gtsam, "ISAM2", AlwaysFails)
+    with pytest.raises(RuntimeError, match="Indeterminate"):
+        state.reset(state.fit)
+    assert (state.isam, state.fit, state.n) == before
+
+
 def test_the_lagging_model_catches_up_in_steps_of_n_over_100_with_extra_iterations_only_at_the_end():
     feed = _DoorFeed(5, 80.0, 2000)
     est = feed.until(250)

@@ -23,10 +23,12 @@ its pre-grasp and follows each likely path with margin:
 3. **IK samples** decide among the best ``n_ik_candidates`` (up to ``max_ik_candidates`` while none has
    every path inside): the pre-grasp and grasp
    (:func:`~screwgraph.control.grasp_motions.plan_grasp`), then IK continued from the grasp along each path
-   to ``path_samples`` points, the rotations the grasp leaves free (about the bar, most of the closing
-   axis: ``OpeningConfig.free_rotation``) following the arm as the controller lets them; a path counts when every sample converges with every joint at least
-   ``min_joint_margin`` (a fraction of its range) from its limits. The most weight wins, then the
-   largest joint margin.
+   to ``path_samples`` points, the gripper turning with the part by ``rotation_fraction`` about the
+   bar and the closing axis (the controller leaves those rotations free, and the pads drag the gripper
+   along: measured 60-70 %); a path counts
+   when every sample converges with every joint at least ``min_joint_margin`` (a fraction of its range)
+   from its limits and the elbow bent by ``min_elbow_bend_deg`` at least. The most weight wins, then
+   the largest joint margin.
 
 The base stays still while opening (the paper's set-up). Units: metres, radians; frames: world.
 """
@@ -43,7 +45,7 @@ import numpy as np
 from screwgraph.control.differential_ik import DifferentialIK
 from screwgraph.control.grasp_motions import follow_measured_rotation, grasp_candidates, plan_grasp
 from screwgraph.control.opening_config import OpeningConfig
-from screwgraph.control.opening_schedule import target_pose
+from screwgraph.control.opening_schedule import hinge_lever_m, target_pose
 from screwgraph.control.robot_kinematics import RobotKinematics, arm_kinematics_model, base_pose_world
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import HOME_Q_RAD
@@ -76,6 +78,17 @@ class BasePlacementConfig:
     min_joint_margin: float = 0.01  #: of each joint's range, at every IK sample (the IK keeps 3 deg off the limits already)
     reach_margin_m: float = 0.03  #: the wrist stays this far inside its reach in the screen
     good_joint_margin: float = 0.05  #: a candidate with every path inside and this margin ends the search
+    #: The elbow (joint 4) keeps this much bend at every IK sample: a straight arm is at the edge of its
+    #: reach, where the IK converges in 300 steps but the controller's one step per cycle lags by 1-2 cm
+    #: (measured on campaign seed 4: three flaps stalled with joint 4 at 0 deg, the placement's check
+    #: having passed them).
+    min_elbow_bend_deg: float = 20.0
+    #: How much of the part's rotation about the grasp's x (the bar), y (the closing axis) and z the
+    #: gripper is assumed to turn with along a path. The controller commands none about x and 30 % about
+    #: y, letting the rest follow the measurement, but the pads' friction drags the gripper along.
+    #: Measured on campaign seed 4 (top flaps): #68, a vertical bar, had turned 40 deg about y at 58 deg
+    #: of opening; #86, a horizontal bar, 28 deg about x at 46 deg. So the check takes 70 % about both.
+    rotation_fraction: tuple[float, float, float] = (0.7, 0.7, 1.0)
     ik_dt_s: float = 0.03  #: the IK's step here (the controller's is 0.01 s): three times fewer iterations
     #: The platform's footprint around the arm's base (m: back, front, half width) and its clearance from
     #: the handle's paths and the part's face.
@@ -121,12 +134,17 @@ _HINGE_OFFSET_SIDE_M, _HINGE_OFFSET_FLAP_M, _FACE_DEPTH_M = 0.35, 0.30, 0.05
 
 def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior_type: JointType | None = None,
                        target_rad: float = math.radians(60.0), target_m: float = 0.25,
-                       generic_weight: float = 0.25) -> list[JointHypothesis]:
+                       generic_total_weight: float = 0.5, lead_m: float = 0.03) -> list[JointHypothesis]:
     """The paths a part with its handle at ``T_world_handle`` (z out of the part) may open along.
 
-    With a prior (a normalised revolute or prismatic twist), its path first with weight 1 and the generic
-    ones with ``generic_weight``; without, the generic ones with weight 1 each. Every twist is signed so
-    that the handle first moves out of the part.
+    With a prior (a normalised revolute or prismatic twist), its path first with weight 1 and the seven
+    generic ones sharing ``generic_total_weight`` (less than 1, so that a pose from which the prior's path
+    is inside always wins over one that covers only generic paths: measured on campaign seed 4, five
+    generic paths at 0.25 each outweighed the prior's, and the base stood where 5 of 14 bottom flaps
+    left the workspace); without a prior, the generic ones with weight 1 each. Every twist is signed so
+    that the handle first moves out of the part. Each path goes to the target (``target_rad``,
+    ``target_m``) plus the controller's lead (``lead_m`` along the path, ``OpeningConfig.max_lead_m``):
+    the set point runs that far ahead of the opening it must reach.
     """
     T = np.asarray(T_world_handle, dtype=float)
     p, n = T[:3, 3], T[:3, 2]
@@ -138,23 +156,27 @@ def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior
     vertical = np.cross(n, side)  # in the face
     behind = p - _FACE_DEPTH_M * n
     generic = [
-        ("hinged left", JointType.REVOLUTE, vertical, behind - _HINGE_OFFSET_SIDE_M * side, target_rad),
-        ("hinged right", JointType.REVOLUTE, vertical, behind + _HINGE_OFFSET_SIDE_M * side, target_rad),
-        ("flap down", JointType.REVOLUTE, side, behind - _HINGE_OFFSET_FLAP_M * vertical, target_rad),
-        ("flap up", JointType.REVOLUTE, side, behind + _HINGE_OFFSET_FLAP_M * vertical, target_rad),
-        ("drawer", JointType.PRISMATIC, n, None, target_m),
-        ("slider left", JointType.PRISMATIC, -side, None, target_m),
-        ("slider right", JointType.PRISMATIC, side, None, target_m),
+        ("hinged left", JointType.REVOLUTE, vertical, behind - _HINGE_OFFSET_SIDE_M * side),
+        ("hinged right", JointType.REVOLUTE, vertical, behind + _HINGE_OFFSET_SIDE_M * side),
+        ("flap down", JointType.REVOLUTE, side, behind - _HINGE_OFFSET_FLAP_M * vertical),
+        ("flap up", JointType.REVOLUTE, side, behind + _HINGE_OFFSET_FLAP_M * vertical),
+        ("drawer", JointType.PRISMATIC, n, None),
+        ("slider left", JointType.PRISMATIC, -side, None),
+        ("slider right", JointType.PRISMATIC, side, None),
     ]
+    def extent(joint_type: JointType, xi: np.ndarray) -> float:
+        if joint_type is JointType.PRISMATIC:
+            return target_m + lead_m
+        return target_rad + lead_m / max(hinge_lever_m(xi, p), 0.1)
+
     hypotheses = []
     if prior_twist_world is not None and prior_type in (JointType.REVOLUTE, JointType.PRISMATIC):
         xi = _outward(np.asarray(prior_twist_world, dtype=float), p, n)
-        hypotheses.append(JointHypothesis(f"prior ({prior_type.value})", prior_type, xi,
-                                          target_rad if prior_type is JointType.REVOLUTE else target_m, 1.0))
-    weight = generic_weight if hypotheses else 1.0
-    for label, joint_type, axis, point, extent in generic:
+        hypotheses.append(JointHypothesis(f"prior ({prior_type.value})", prior_type, xi, extent(prior_type, xi), 1.0))
+    weight = generic_total_weight / len(generic) if hypotheses else 1.0
+    for label, joint_type, axis, point in generic:
         xi = _outward(twist_from_joint(joint_type, axis, point), p, n)
-        hypotheses.append(JointHypothesis(label, joint_type, xi, extent, weight))
+        hypotheses.append(JointHypothesis(label, joint_type, xi, extent(joint_type, xi), weight))
     return hypotheses
 
 
@@ -270,6 +292,7 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     screened = _spread_over_distances(screened, T_world_handle)
     best = None
     lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
+    min_elbow = math.radians(config.min_elbow_bend_deg)
     ik_paths = {h.label: _path(h, T_world_handle, config.path_samples) for h in hypotheses}
     checked = 0
     for rank, (_, T_world_base) in enumerate(screened[:config.max_ik_candidates]):
@@ -291,13 +314,13 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         for h in hypotheses:
             q, ok, path_margin = q_grasp, True, 1.0
             for T_handle in ik_paths[h.label]:
-                # As the controller commands it: the rotations the grasp leaves free follow the arm.
+                # The gripper turns with the part by rotation_fraction (measured in the closed loop).
                 T_set = follow_measured_rotation(T_handle @ T_handle_grasp, kinematics.T_world_grasp(q),
-                                                 opening.planned_rotation_fraction)
+                                                 config.rotation_fraction)
                 q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
                                         tolerance_rad=1e-2)
                 path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
-                if not converged or path_margin < config.min_joint_margin:
+                if not converged or path_margin < config.min_joint_margin or abs(q[3]) < min_elbow:
                     ok = False
                     break
             if ok:

@@ -24,7 +24,8 @@ to the estimator all along; the first direction the grasp follows becomes the fa
 opening resumes with the latest estimate. Each step is an event (``explore: ...``).
 
 The phase ends ``done`` (the schedule finished), ``no_motion`` (nothing moved, even when probing) or
-``unreachable`` (the IK set point stays off its target).
+``unreachable`` (the IK set point stays off its target, or the grasp stalls while it lags the target
+by more than ``end_stop_tracking_m``: the arm, not the part, has stopped).
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ class CompliantOpening:
         self.explorations = 0
         self.exploration_time_s = 0.0
         self.q_cmd: np.ndarray | None = None
+        #: How far the IK's own pose was from the last set point (m).
+        self.tracking_error_m = 0.0
         self._outcome: str | None = None
         self._schedule: OpeningSchedule | None = None
         self._exploration: Exploration | None = None
@@ -162,6 +165,7 @@ class CompliantOpening:
     def _check_tracking(self, t: float, T_target: np.ndarray) -> None:
         """``unreachable`` once the IK set point has stayed off its target for ``tracking_timeout_s``."""
         distance, _ = pose_error(self.kinematics.T_world_grasp(self.q_cmd), T_target)
+        self.tracking_error_m = distance
         if distance <= self.config.tracking_limit_m:
             self._tracking_bad_since = None
         elif self._tracking_bad_since is None:
@@ -180,6 +184,13 @@ class CompliantOpening:
             self._start_exploring(t, T_world_grasp)
         elif verdict == "no_motion":
             self._outcome = "no_motion"
+        elif verdict == "end_stop" and self.tracking_error_m > c.end_stop_tracking_m:
+            # At an end stop the part holds the grasp back, not the arm: the set point itself stays
+            # reachable. Here the IK's own pose lags its set point, so the arm is at the edge of its
+            # workspace (a straight elbow or a joint at its limit): measured on campaign flaps, 1-2 cm.
+            self.events.append((t, f"stalled with the arm {100 * self.tracking_error_m:.1f} cm short of its set "
+                                   "point: the path leaves the workspace"))
+            self._outcome = "unreachable"
         elif verdict == "end_stop":
             self.events.append((t, "end stop: turning back" if c.close_after_opening else "end stop"))
             self._schedule.turn_back()

@@ -67,6 +67,8 @@ class OpeningConfig:
             displacement in ``stall_time_s`` has reached an end stop (turn back) or, below
             ``no_motion_m`` in total, does not move at all (``no_motion``).
         no_motion_m: see above.
+        end_stop_tracking_m: a stall while the IK set point is farther than this from its target is the
+            arm at the edge of its workspace (``unreachable``), not the part at its end stop.
         tracking_limit_m: IK set point farther than this from its target for ``tracking_timeout_s``
             means the path leaves the arm's workspace (``unreachable``).
         tracking_timeout_s: see above.
@@ -134,6 +136,7 @@ class OpeningConfig:
     no_motion_m: float = 0.01
     tracking_limit_m: float = 0.02
     tracking_timeout_s: float = 1.0
+    end_stop_tracking_m: float = 0.005
     history_period_s: float = 0.1
     resolve_on_mismatch: bool = True
     mismatch_rms_m: float = 0.002
@@ -155,6 +158,7 @@ class OpeningConfig:
                     "insert_speed_m_s", "reach_tolerance_m", "reach_tolerance_rad", "reach_timeout_s",
                     "gripper_close_time_s", "tcp_speed_m_s", "max_rate_rad_s", "max_lead_m", "open_limit_rad",
                     "open_limit_m", "stall_time_s", "stall_progress_m", "no_motion_m", "tracking_limit_m",
+                    "end_stop_tracking_m",
                     "tracking_timeout_s", "history_period_s", "mismatch_rms_m", "mismatch_check_every",
                     "max_forced_resolve_measurements", "stop_check_rms_m", "explore_after_s", "explore_below_m",
                     "probe_distance_m", "probe_speed_m_s", "probe_success_m")

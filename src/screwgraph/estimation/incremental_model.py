@@ -41,20 +41,41 @@ class IncrementalModel:
         self.latest: gtsam.Values | None = None
         self.data = gtsam.NonlinearFactorGraph()
         self.n = 0  # measurements in the graph
+        #: iSAM2's factorisation: "CHOLESKY" (fast), or "QR" once a rebuild was too poorly conditioned for it.
+        self.factorization = "CHOLESKY"
         self._full: gtsam.Values | None = None
 
     def reset(self, fit: ModelFit) -> None:
+        """Rebuild iSAM2 from a batch fit; raises RuntimeError (nothing changed) if even QR cannot solve it.
+
+        iSAM2 factors with Cholesky by default, which squares the Jacobian's condition number. A revolute
+        model fitted to a drawer's straight path has its hinge hundreds of metres away and angles of 1e-4
+        rad: measured in a campaign trial, condition 3e7, so Cholesky's 1e15 is "indeterminate" while the
+        batch Levenberg-Marquardt fit (damped) and a QR factorisation solve it. Such a model falls back to
+        QR, and keeps it (its later updates would fail the same way).
+        """
+        try:
+            isam = self._new_isam(fit)
+        except RuntimeError:
+            if self.factorization == "QR":
+                raise
+            isam = self._new_isam(fit, "QR")  # may raise too: then nothing has changed
+            self.factorization = "QR"
+        self.isam = isam
+        self.latest, self._full, self.fit = fit.values, fit.values, fit
+        self.data = gtsam.NonlinearFactorGraph(fit.data)
+        self.n = fit.thetas.size
+
+    def _new_isam(self, fit: ModelFit, factorization: str | None = None) -> gtsam.ISAM2:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.relinearize_threshold)
         # Checking every variable for relinearisation at every update costs more than it gains:
         # a converged twist moves by far less than the threshold per measurement.
         params.relinearizeSkip = 10
+        params.setFactorization(factorization or self.factorization)
         isam = gtsam.ISAM2(params)
-        isam.update(fit.graph, fit.values)  # may raise (an indeterminate system): then nothing has changed
-        self.isam = isam
-        self.latest, self._full, self.fit = fit.values, fit.values, fit
-        self.data = gtsam.NonlinearFactorGraph(fit.data)
-        self.n = fit.thetas.size
+        isam.update(fit.graph, fit.values)  # may raise (an indeterminate system)
+        return isam
 
     def twist_and_ref(self) -> tuple[np.ndarray, gtsam.Pose3]:
         return read_twist(self.model, self.latest, ag.KEY_XI), self.latest.atPose3(ag.KEY_REF)

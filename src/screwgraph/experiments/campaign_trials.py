@@ -194,6 +194,6 @@ def run_campaign_trial(spec: dict, folder: str | None = None) -> dict:
         record.update(result, error=None)
     except Exception as error:  # noqa: BLE001 (a campaign records every failure, whatever raised it)
         record.update(success=False, failure="error", error=f"{type(error).__name__}: {error}",
-                      traceback=traceback.format_exc(limit=6), wall_time_s=time.perf_counter() - start)
+                      traceback=traceback.format_exc(limit=-12), wall_time_s=time.perf_counter() - start)
     record["kind"], record["source"] = spec["kind"], spec["source"]
     return record

@@ -26,7 +26,7 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config) -> 
     """The world with the platform at the chosen pose (or ``world`` itself), and the ``base`` record."""
     desc = world.desc
     hypotheses = opening_hypotheses(T_world_handle, guess.twist_world, guess.joint_type, config.target_rad,
-                                    config.target_m)
+                                    config.target_m, lead_m=config.controller.max_lead_m)
     start = np.array(desc.robot_base_position_world_m)
     record = {"mode": "mobile", "start_position_m": [float(v) for v in start],
               "start_yaw_deg": float(desc.robot_base_yaw_deg)}
