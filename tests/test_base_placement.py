@@ -160,3 +160,61 @@ def test_open_with_a_mobile_base_says_where_it_stood(capsys):
     x, y, z = result["base"]["position_m"]
     assert z == pytest.approx(MOBILE_BASE.height_m) and math.isfinite(result["base"]["yaw_deg"])
     assert result["base"]["summary"].startswith("base placed at x ")
+
+
+def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
+    kinematics = RobotKinematics(base_pose_world_for_test((1.0, 2.0, 0.3), 0.7))
+    model, data = kinematics.model, mujoco.MjData(kinematics.model)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = rng.uniform(-2.0, 2.0, 7)
+        lowest = kinematics.lowest_point_world_m(q)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        surface = []
+        for g in range(1, model.ngeom):  # the capsules' and boxes' surfaces, sampled
+            radius, half_length = model.geom_size[g][:2]
+            u = rng.uniform(-1.0, 1.0, (4000, 3))
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                ring = u[:, :2] / np.linalg.norm(u[:, :2], axis=1, keepdims=True) * radius
+                points = np.column_stack([ring, u[:, 2] * (half_length + radius)])
+            else:
+                points = u * model.geom_size[g]
+            world = (data.geom_xpos[g] + points @ data.geom_xmat[g].reshape(3, 3).T) @ kinematics.T_world_base[:3, :3].T
+            surface.append(world[:, 2].min() + kinematics.T_world_base[2, 3])
+        assert lowest <= min(surface) + 1e-9  # a bound from below ...
+        assert lowest >= min(surface) - 0.03  # ... and a close one
+
+
+def base_pose_world_for_test(position, yaw):
+    from screwgraph.control.robot_kinematics import base_pose_world
+
+    return base_pose_world(position, yaw)
+
+
+def test_the_lift_raises_the_arm_for_a_high_top_flap_that_is_out_of_reach_0_3_m_up():
+    # Campaign seed 4, #86: a top flap's horizontal bar 1.10 m high, 29 cm below its hinge; the true
+    # path (to 60 deg plus the lead) from the grasp the camera's view gave.
+    T = np.array([[0.0771, 0.0001, -0.997, 1.1456], [0.997, 0.0013, 0.0771, -0.6377],
+                  [0.0013, -1.0, 0.0, 1.0961], [0.0, 0.0, 0.0, 1.0]])
+    T[:3, :3] = np.linalg.qr(T[:3, :3])[0] * np.sign(np.diag(np.linalg.qr(T[:3, :3])[1]))  # re-orthonormalised
+    truth = np.array([0.0771, 0.997, 0.0, -1.3718, 0.1061, 1.2543])
+    hypotheses = opening_hypotheses(T, truth, JointType.REVOLUTE)[:1]
+    facing = np.array([-1.1456, 0.6377, -0.7961])
+    fixed_height = choose_base_pose(T, hypotheses, 0.3, facing_hint=facing)
+    lifted = choose_base_pose(T, hypotheses, MOBILE_BASE.lift_heights_m, facing_hint=facing)
+    assert fixed_height.outside == ("prior (revolute)",)
+    assert lifted.inside == ("prior (revolute)",)
+    assert lifted.position_world_m[2] == pytest.approx(0.75) and "arm 0.75 m up" in lifted.summary()
+    # Wherever it stands, the arm keeps off the floor at the grasp.
+    kinematics = RobotKinematics(lifted.T_world_base)
+    ik = DifferentialIK(kinematics, OpeningConfig().ik)
+    T_grasp, q_pre, _ = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T, OpeningConfig())
+    assert kinematics.lowest_point_world_m(q_pre) > BasePlacementConfig().floor_clearance_m
+
+
+@pytest.mark.parametrize("heights", [(), (-0.1,), (float("nan"),)])
+def test_bad_base_heights_are_refused(heights):
+    T = _handle((2.0, 1.0, 0.8))
+    with pytest.raises(InputError, match="the base heights must be finite and at least 0 m"):
+        choose_base_pose(T, opening_hypotheses(T), heights)

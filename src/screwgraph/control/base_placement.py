@@ -27,8 +27,8 @@ its pre-grasp and follows each likely path with margin:
    bar and the closing axis (the controller leaves those rotations free, and the pads drag the gripper
    along: measured 60-70 %); a path counts
    when every sample converges with every joint at least ``min_joint_margin`` (a fraction of its range)
-   from its limits and the elbow bent by ``min_elbow_bend_deg`` at least. The most weight wins, then
-   the largest joint margin.
+   from its limits, the elbow bent by ``min_elbow_bend_deg`` at least and the arm ``floor_clearance_m``
+   above the floor. The most weight wins, then the largest joint margin.
 
 The base stays still while opening (the paper's set-up). Units: metres, radians; frames: world.
 """
@@ -74,7 +74,7 @@ class BasePlacementConfig:
     path_samples: int = 3  #: IK points along each path after the grasp (at extent/3, 2/3, 1 for 3)
     screen_samples: int = 6  #: wrist-reach points along each path in the quick screen
     n_ik_candidates: int = 4  #: candidates the quick screen passes to the IK check ...
-    max_ik_candidates: int = 8  #: ... and more, up to this many, while none has every path inside
+    max_ik_candidates: int = 12  #: ... and more, up to this many, while none has every path inside
     min_joint_margin: float = 0.01  #: of each joint's range, at every IK sample (the IK keeps 3 deg off the limits already)
     reach_margin_m: float = 0.03  #: the wrist stays this far inside its reach in the screen
     good_joint_margin: float = 0.05  #: a candidate with every path inside and this margin ends the search
@@ -89,6 +89,9 @@ class BasePlacementConfig:
     #: Measured on campaign seed 4 (top flaps): #68, a vertical bar, had turned 40 deg about y at 58 deg
     #: of opening; #86, a horizontal bar, 28 deg about x at 46 deg. So the check takes 70 % about both.
     rotation_fraction: tuple[float, float, float] = (0.7, 0.7, 1.0)
+    #: The arm's links keep this far above the floor at the grasp, its pre-grasp and every IK sample (with
+    #: the lift low, the wrist reaching a bottom flap touched the floor: campaign seed 4, #3).
+    floor_clearance_m: float = 0.03
     ik_dt_s: float = 0.03  #: the IK's step here (the controller's is 0.01 s): three times fewer iterations
     #: The platform's footprint around the arm's base (m: back, front, half width) and its clearance from
     #: the handle's paths and the part's face.
@@ -118,9 +121,9 @@ class BasePlacement:
         return math.degrees(math.atan2(self.T_world_base[1, 0], self.T_world_base[0, 0]))
 
     def summary(self) -> str:
-        x, y, _ = self.position_world_m
+        x, y, z = self.position_world_m
         outside = f"; outside: {', '.join(self.outside)}" if self.outside else ""
-        return (f"base placed at x {x:.2f}, y {y:.2f} m, yaw {self.yaw_deg:.0f} deg: the grasp and "
+        return (f"base placed at x {x:.2f}, y {y:.2f} m, yaw {self.yaw_deg:.0f} deg, arm {z:.2f} m up: the grasp and "
                 f"{len(self.inside)} of {len(self.inside) + len(self.outside)} predicted paths inside the "
                 f"workspace ({', '.join(self.inside) or 'none'}{outside}), joint margin "
                 f"{100 * self.joint_margin:.0f} % ({self.n_candidates} poses screened, {self.n_ik_candidates} "
@@ -223,7 +226,7 @@ def _path(h: JointHypothesis, T_world_handle: np.ndarray, samples: int) -> list[
     return [target_pose(h.twist_world, h.extent * k / samples, T_world_handle) for k in range(1, samples + 1)]
 
 
-def _candidates(T_world_handle: np.ndarray, base_height_m: float, config: BasePlacementConfig,
+def _candidates(T_world_handle: np.ndarray, base_heights_m: tuple[float, ...], config: BasePlacementConfig,
                 facing_hint: np.ndarray | None) -> list[np.ndarray]:
     p, n = T_world_handle[:3, 3], T_world_handle[:3, 2]
     n_h = np.array([n[0], n[1], 0.0])
@@ -235,11 +238,12 @@ def _candidates(T_world_handle: np.ndarray, base_height_m: float, config: BasePl
     t_h = np.array([-n_h[1], n_h[0], 0.0])
     facing = math.atan2(-n_h[1], -n_h[0])
     out = []
-    for d in config.distances_m:
-        for lateral in config.lateral_m:
-            xy = p[:2] + d * n_h[:2] + lateral * t_h[:2]
-            for offset in config.yaw_offsets_deg:
-                out.append(base_pose_world((xy[0], xy[1], base_height_m), facing + math.radians(offset)))
+    for height in base_heights_m:
+        for d in config.distances_m:
+            for lateral in config.lateral_m:
+                xy = p[:2] + d * n_h[:2] + lateral * t_h[:2]
+                for offset in config.yaw_offsets_deg:
+                    out.append(base_pose_world((xy[0], xy[1], height), facing + math.radians(offset)))
     return out
 
 
@@ -261,20 +265,25 @@ def _platform_clear(T_world_base: np.ndarray, points: np.ndarray, face_point: np
     return bool(np.all((corners_world[:, :2] - face_point[:2]) @ n_h[:2] > c))
 
 
-def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesis], base_height_m: float,
+def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesis],
+                     base_height_m: float | tuple[float, ...],
                      config: BasePlacementConfig = BasePlacementConfig(),
                      opening: OpeningConfig = OpeningConfig(), facing_hint: np.ndarray | None = None) -> BasePlacement:
     """The base pose from which the grasp and the most weight of ``hypotheses`` stay inside the workspace.
 
-    ``T_world_handle``: the grasp target (z out of the part). Raises InputError when no candidate reaches
-    the grasp with its pre-grasp.
+    ``T_world_handle``: the grasp target (z out of the part). ``base_height_m``: the arm's base height
+    above the floor, or the heights a lift can put it at (each is tried). Raises InputError when no
+    candidate reaches the grasp with its pre-grasp.
     """
     cpu0 = time.process_time()
     T_world_handle = np.asarray(T_world_handle, dtype=float)
+    heights = tuple(float(h) for h in np.atleast_1d(np.asarray(base_height_m, dtype=float)))
+    if not heights or not all(math.isfinite(h) and h >= 0.0 for h in heights):
+        raise InputError(f"the base heights must be finite and at least 0 m, got {base_height_m!r}")
     wrist = _wrist()
     screen_paths = {h.label: _path(h, T_world_handle, config.screen_samples) for h in hypotheses}
     all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
-    candidates = [T for T in _candidates(T_world_handle, base_height_m, config, facing_hint)
+    candidates = [T for T in _candidates(T_world_handle, heights, config, facing_hint)
                   if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
     screened = []
     for T_world_base in candidates:
@@ -309,6 +318,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         q_grasp, _ = ik.solve(q_pre, T_grasp, dt_s=config.ik_dt_s, max_steps=400, tolerance_m=2e-4,
                               tolerance_rad=2e-3)
         margin = _joint_margin(np.stack([q_grasp, q_pre]), lower, upper)
+        if min(kinematics.lowest_point_world_m(q) for q in (q_pre, q_grasp)) < config.floor_clearance_m:
+            continue  # the arm would touch the floor at the grasp
         inside, outside, weight = [], [], 0.0
         T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
         for h in hypotheses:
@@ -320,7 +331,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                 q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
                                         tolerance_rad=1e-2)
                 path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
-                if not converged or path_margin < config.min_joint_margin or abs(q[3]) < min_elbow:
+                if not converged or path_margin < config.min_joint_margin or abs(q[3]) < min_elbow \
+                        or kinematics.lowest_point_world_m(q) < config.floor_clearance_m:
                     ok = False
                     break
             if ok:
@@ -346,14 +358,14 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
 
 def _spread_over_distances(screened: list, T_world_handle: np.ndarray) -> list:
     """The screened candidates in the order the IK check takes them: the best of each distance from the
-    handle first (the screen's reach margin cannot tell a drawer's folded elbow from a door's, and
-    distance is what decides it), then the rest, each group best first."""
+    handle (and each lift height) first (the screen's reach margin cannot tell a drawer's folded elbow
+    from a door's, and distance is what decides it), then the rest, each group best first."""
     screened = sorted(screened, key=lambda s: s[0], reverse=True)
     seen, first, rest = set(), [], []
     for item in screened:
-        distance = round(float(np.linalg.norm(item[1][:2, 3] - T_world_handle[:2, 3])), 2)
-        (rest if distance in seen else first).append(item)
-        seen.add(distance)
+        group = (round(float(np.linalg.norm(item[1][:2, 3] - T_world_handle[:2, 3])), 2), round(float(item[1][2, 3]), 3))
+        (rest if group in seen else first).append(item)
+        seen.add(group)
     return first + rest
 
 

@@ -90,6 +90,18 @@ class RobotKinematics:
         T_base_grasp[:3, 3] = self._data.site_xpos[self._site]
         return T_base_grasp
 
+    def lowest_point_world_m(self, q_rad: np.ndarray) -> float:
+        """The height of the arm's lowest point above the world's z = 0 (its links, gripper and pads; the
+        fixed base left out), from each geom's bounding box: what must stay clear of the floor."""
+        self.T_base_grasp(q_rad)
+        d, m = self._data, self.model
+        half = m.geom_aabb[1:, 3:]
+        R = d.geom_xmat[1:].reshape(-1, 3, 3)
+        centre = d.geom_xpos[1:] + np.einsum("nij,nj->ni", R, m.geom_aabb[1:, :3])
+        R_world = self.T_world_base[:3, :3] @ R  # (n, 3, 3)
+        z = (centre @ self.T_world_base[:3, :3].T)[:, 2] + self.T_world_base[2, 3]
+        return float(np.min(z - np.sum(np.abs(R_world[:, 2, :]) * half, axis=1)))
+
     def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
         """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""
         return self.T_world_base @ self.T_base_grasp(q_rad)

@@ -6,7 +6,8 @@ Usage (inside :func:`~screwgraph.trials.open_trial.run_trial`, with ``TrialConfi
 
 The hypotheses of the opening path come from the guess (the prior's path first; the generic fronts with
 less weight, or alone without a prior: :func:`~screwgraph.control.base_placement.opening_hypotheses`), the
-pose from :func:`~screwgraph.control.base_placement.choose_base_pose`. The world is then rebuilt with the
+pose (and the lift's height, one of ``MOBILE_BASE.lift_heights_m``) from
+:func:`~screwgraph.control.base_placement.choose_base_pose`. The world is then rebuilt with the
 platform at that pose (the drive is not simulated), its clock carried on; the part has not been touched,
 so it is where it was. When no pose reaches the grasp, the base stays and the record says why (the
 approach then fails ``unreachable``).
@@ -20,6 +21,7 @@ import numpy as np
 
 from screwgraph.control.base_placement import choose_base_pose, opening_hypotheses
 from screwgraph.errors import InputError
+from screwgraph.robots.mobile_base import MOBILE_BASE
 
 
 def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config) -> tuple:
@@ -31,7 +33,7 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config) -> 
     record = {"mode": "mobile", "start_position_m": [float(v) for v in start],
               "start_yaw_deg": float(desc.robot_base_yaw_deg)}
     try:
-        placement = choose_base_pose(T_world_handle, hypotheses, float(start[2]), opening=config.controller,
+        placement = choose_base_pose(T_world_handle, hypotheses, MOBILE_BASE.lift_heights_m, opening=config.controller,
                                      facing_hint=start - T_world_handle[:3, 3])
     except InputError as error:
         record.update(position_m=record["start_position_m"], yaw_deg=record["start_yaw_deg"], moved_m=0.0,
