@@ -37,8 +37,11 @@ def test_every_row_of_every_kind_comes_up_and_the_target_is_of_its_kind():
         assert keywords["scene"].cabinet_of(keywords["front"]) is cabinet
 
 
-def test_the_target_faces_the_robots_start_and_the_camera_sees_its_handle():
-    spec = campaign_trial(2, 0, foreign=False)
+# (2, 0) is a single-column cabinet; (4, 35) and (5, 5) are sliders in the outer column of 3 and 2: aimed at
+# the cabinet's middle, the camera had their handles outside the image.
+@pytest.mark.parametrize("seed, index", [(2, 0), (4, 35), (5, 5)])
+def test_the_target_faces_the_robots_start_and_the_camera_sees_its_handle(seed, index):
+    spec = campaign_trial(seed, index, foreign=False)
     keywords = campaign_scene(spec)
     with SimWorld(keywords["scene"]) as world:
         T = world.handle_pose_world(keywords["front"])

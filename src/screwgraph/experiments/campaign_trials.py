@@ -111,14 +111,19 @@ def campaign_scene(spec: dict):
     # The cabinet's origin is at its front's centre line; yaw 180 faces -x (the robot's start at the origin).
     cabinet = CabinetSpec(name=cabinet.name, rows=tuple(tuple(r) for r in rows), position_world_m=(x, y, 0.0),
                           yaw_deg=yaw, depth_m=cabinet.depth_m, plinth_height_m=cabinet.plinth_height_m)
-    camera = _camera_for(np.array([x, y]), yaw, _front_height(cabinet, spec["row"]))
+    centre = _front_centre_world(cabinet, target.name)
+    camera = _camera_for(centre[:2], yaw, float(centre[2]))
     return {"scene": SceneDescription(cabinets=(cabinet,), camera=CameraPlacement(*camera)), "front": target.name}
 
 
-def _front_height(cabinet: CabinetSpec, row: int) -> float:
-    """The height of the centre of the fronts in ``row`` above the floor."""
-    heights = [r[0].height_m for r in cabinet.rows]
-    return cabinet.plinth_height_m + sum(heights[:row]) + 0.5 * heights[row]
+def _front_centre_world(cabinet: CabinetSpec, front: str) -> np.ndarray:
+    """The closed centre of ``front`` in the world: where the camera looks (the target, not the cabinet's
+    middle: aimed at the middle, a slider's handle at the edge of a 3-column cabinet fell outside the
+    image, campaign seed 4 #35 and seed 5 #5)."""
+    _, y_cab, z = cabinet.front_centres_cab()[front]
+    yaw = math.radians(cabinet.yaw_deg)
+    x0, y0, z0 = cabinet.position_world_m
+    return np.array([x0 - math.sin(yaw) * y_cab, y0 + math.cos(yaw) * y_cab, z0 + z])
 
 
 def _camera_for(face_xy: np.ndarray, yaw_deg: float, look_height_m: float):

@@ -7,8 +7,8 @@ front-facing handles are graspable with their pre-grasp from 0.2 to 1.1 m high; 
 0.3 m up, which covers the 0.2-1.4 m of most cabinets and appliances; a KMR's 0.7 m was not measured and
 would lose the lowest handles.
 
-**The lift.** One mounting height cannot open every flap: replayed on campaign seed 4 (docs/campaign.md,
-"Fourth round"), the true paths of the failed bottom flaps (handles 0.25-0.44 m high) are inside the
+**The lift.** One mounting height cannot open every flap: replayed on campaign seed 4 (docs/simulation.md,
+"Why a lift"), the true paths of the failed bottom flaps (handles 0.25-0.44 m high) are inside the
 workspace only with the arm's base at 0-0.05 m, and those of the high top flaps (1.1-1.23 m) only at
 0.45-0.9 m. So the platform has a lifting column, as some mobile manipulators do (the KMR does not): the
 arm's base goes to one of :data:`MOBILE_BASE` ``lift_heights_m`` (0.02, 0.3 or 0.75 m), chosen with the
