@@ -19,7 +19,8 @@ Usage::
   :mod:`screwgraph.world.registry_objects`): placed by the same rules, its handle 0.25-1.2 m high (higher
   where the object would reach below the floor); grasped from the view (with ``grasp='site'``: at its
   site's frame where it has a site);
-* the camera 1.1 m in front of the target's part, 0.5 m to its side and 1.3 m up, looking at the handle.
+* the camera 1.1 m in front of the target's part, 0.5 m to its side and 1.3 m up, looking at the part's
+  centre (a cabinet's target, or a foreign object's handle).
 
 The robot starts at the origin on its mobile base and chooses where to stand
 (:mod:`screwgraph.control.base_placement`); the grasp comes from the camera's view at the handle's pixel.
