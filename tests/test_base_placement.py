@@ -14,7 +14,7 @@ from screwgraph.control.base_placement import BasePlacementConfig, choose_base_p
 from screwgraph.control.differential_ik import DifferentialIK
 from screwgraph.control.grasp_motions import plan_grasp
 from screwgraph.control.opening_config import OpeningConfig
-from screwgraph.control.robot_kinematics import RobotKinematics
+from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import HOME_Q_RAD
 from screwgraph.robots.mobile_base import MOBILE_BASE
@@ -163,7 +163,7 @@ def test_open_with_a_mobile_base_says_where_it_stood(capsys):
 
 
 def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
-    kinematics = RobotKinematics(base_pose_world_for_test((1.0, 2.0, 0.3), 0.7))
+    kinematics = RobotKinematics(base_pose_world((1.0, 2.0, 0.3), 0.7))
     model, data = kinematics.model, mujoco.MjData(kinematics.model)
     rng = np.random.default_rng(3)
     for _ in range(5):
@@ -184,12 +184,6 @@ def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
             surface.append(world[:, 2].min() + kinematics.T_world_base[2, 3])
         assert lowest <= min(surface) + 1e-9  # a bound from below ...
         assert lowest >= min(surface) - 0.03  # ... and a close one
-
-
-def base_pose_world_for_test(position, yaw):
-    from screwgraph.control.robot_kinematics import base_pose_world
-
-    return base_pose_world(position, yaw)
 
 
 def test_the_lift_raises_the_arm_for_a_high_top_flap_that_is_out_of_reach_0_3_m_up():

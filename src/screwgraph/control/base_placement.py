@@ -133,6 +133,8 @@ class BasePlacement:
 #: The generic fronts a handle may belong to when there is no prior (and, with less weight, beside one):
 #: the hinge 35 cm to either side of the handle or 30 cm above or below it, in the face; a drawer; a slider.
 _HINGE_OFFSET_SIDE_M, _HINGE_OFFSET_FLAP_M, _FACE_DEPTH_M = 0.35, 0.30, 0.05
+#: The index of the iiwa's elbow (joint 4) in the joint vector.
+_ELBOW = 3
 
 
 def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior_type: JointType | None = None,
@@ -331,7 +333,7 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                 q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
                                         tolerance_rad=1e-2)
                 path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
-                if not converged or path_margin < config.min_joint_margin or abs(q[3]) < min_elbow \
+                if not converged or path_margin < config.min_joint_margin or abs(q[_ELBOW]) < min_elbow \
                         or kinematics.lowest_point_world_m(q) < config.floor_clearance_m:
                     ok = False
                     break

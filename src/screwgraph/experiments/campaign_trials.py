@@ -121,10 +121,10 @@ def _front_centre_world(cabinet: CabinetSpec, front: str) -> np.ndarray:
     """The closed centre of ``front`` in the world: where the camera looks (the target, not the cabinet's
     middle: aimed at the middle, a slider's handle at the edge of a 3-column cabinet fell outside the
     image, campaign seed 4 #35 and seed 5 #5)."""
-    _, y_cab, z = cabinet.front_centres_cab()[front]
-    yaw = math.radians(cabinet.yaw_deg)
-    x0, y0, z0 = cabinet.position_world_m
-    return np.array([x0 - math.sin(yaw) * y_cab, y0 + math.cos(yaw) * y_cab, z0 + z])
+    from screwgraph.control.robot_kinematics import base_pose_world  # an upright pose turned about z
+
+    T_world_cab = base_pose_world(cabinet.position_world_m, math.radians(cabinet.yaw_deg))
+    return (T_world_cab @ np.append(cabinet.front_centres_cab()[front], 1.0))[:3]
 
 
 def _camera_for(face_xy: np.ndarray, yaw_deg: float, look_height_m: float):
