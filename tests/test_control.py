@@ -583,3 +583,22 @@ def test_a_stall_while_the_arm_lags_its_set_point_is_the_workspace_edge_not_an_e
 def test_the_end_stop_tracking_threshold_must_be_positive():
     with pytest.raises(InputError, match="OpeningConfig.end_stop_tracking_m must be a positive number, got 0"):
         OpeningConfig(end_stop_tracking_m=0)
+
+
+def test_a_grasp_that_moved_before_the_stall_is_probed_onwards_first_and_back_last():
+    """A slide door ajar by 6 mm, pulled along a hinge guess that dragged it 6 mm further open (-ACROSS)
+    before stalling (campaign seed 5, trial 87): the pull's strong -ACROSS component alone would make
+    -ACROSS the likely closing side and put +ACROSS (shut) first; the measured motion puts -ACROSS first
+    and +ACROSS last."""
+    pull = NORMAL - 1.0 * ACROSS
+    assert np.allclose(probe_directions(pull, BAR, ACROSS, NORMAL)[0], ACROSS)
+    directions = probe_directions(pull, BAR, ACROSS, NORMAL, moved_world=-0.006 * ACROSS + 0.01 * NORMAL)
+    assert np.allclose(directions[0], -ACROSS) and np.allclose(directions[-1], ACROSS)
+    # Motion out of the panel (a drawer's, or the arm's give) says nothing about the front plane.
+    same = probe_directions(pull, BAR, ACROSS, NORMAL, moved_world=0.02 * NORMAL)
+    assert all(np.allclose(a, b) for a, b in zip(same, probe_directions(pull, BAR, ACROSS, NORMAL)))
+    # Less than MOVED_EVIDENCE_M in the plane is noise, not evidence.
+    small = probe_directions(pull, BAR, ACROSS, NORMAL, moved_world=-0.002 * ACROSS)
+    assert np.allclose(small[0], ACROSS)
+    with pytest.raises(InputError, match="finite 3-vector for the grasp's displacement"):
+        probe_directions(pull, BAR, ACROSS, NORMAL, moved_world=np.array([np.nan, 0.0, 0.0]))

@@ -214,7 +214,8 @@ class CompliantOpening:
         guess_velocity = point_velocity(self.xi_world, T_world_grasp[:3, 3])
         # Little or nothing moved since the opening (re)started: the part's axes are the grasp's then.
         self._exploration = Exploration(T_world_grasp, self.kinematics.T_world_grasp(self.q_cmd), guess_velocity,
-                                        self.config, t, R_world_part_tcp=self._stall.T_resume[:3, :3])
+                                        self.config, t, R_world_part_tcp=self._stall.T_resume[:3, :3],
+                                        moved_world=T_world_grasp[:3, 3] - self.T_world_grasp0[:3, 3])
         self.explorations += 1
         self.events.append((t, f"explore: no progress along the {self.twist_source} guess for "
                                f"{self._stall.stalled_s:.1f} s; probing {len(self._exploration.directions)} "

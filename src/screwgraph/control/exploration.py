@@ -40,6 +40,9 @@ TRIED_COSINE = 0.9
 ALIGNMENT_EVIDENCE = 0.5
 #: The guess reversed is probed only if it does not push into the panel more steeply than this (cosine).
 MAX_INTO_PANEL_COSINE = 0.5
+#: A grasp that has moved this far in the front plane since the opening started has shown which way the
+#: part opens: that way is probed first, and back towards the start last.
+MOVED_EVIDENCE_M = 0.004
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -47,7 +50,7 @@ def _unit(x: np.ndarray) -> np.ndarray:
 
 
 def probe_directions(guess_velocity_world: np.ndarray, bar_world: np.ndarray, across_world: np.ndarray,
-                     normal_world: np.ndarray) -> list[np.ndarray]:
+                     normal_world: np.ndarray, moved_world: np.ndarray | None = None) -> list[np.ndarray]:
     """Unit directions (world) to probe when the guess, moving the grasp along ``guess_velocity_world``, stalls.
 
     ``bar_world``, ``across_world`` and ``normal_world`` are the handle's axes (along the bar, across it
@@ -60,6 +63,12 @@ def probe_directions(guess_velocity_world: np.ndarray, bar_world: np.ndarray, ac
     pushes into the panel (a closed front cannot go there). Directions within about 25 deg of the guess
     (tried in full) or of an earlier direction are left out. For the usual stalled guess, a pull along
     the handle normal, these are the four front-plane directions in the order above.
+
+    ``moved_world``, the grasp's displacement since the opening started, overrides that order when it
+    reaches :data:`MOVED_EVIDENCE_M` in the front plane: the part has shown which way it opens (a guess
+    at an angle to the true motion drags it a few millimetres before it stalls), so the front-plane
+    direction along that motion goes first and the one back towards the start last. Without this, a
+    slightly ajar front is probed shut first, and that motion, followed, passes for the opening.
     """
     axes = [np.asarray(a, dtype=float) for a in (guess_velocity_world, bar_world, across_world, normal_world)]
     if any(a.shape != (3,) or not np.all(np.isfinite(a)) for a in axes) or \
@@ -69,9 +78,15 @@ def probe_directions(guess_velocity_world: np.ndarray, bar_world: np.ndarray, ac
     along, across, normal = (_unit(a) for a in axes[1:])
     d = _unit(v) if np.linalg.norm(v) > 1e-9 else normal
     in_plane = (across, -across, along, -along)
-    tried = [u for u in in_plane if u @ d >= ALIGNMENT_EVIDENCE]
-    first = [u for u in in_plane if u @ d <= -ALIGNMENT_EVIDENCE]
-    rest = [u for u in in_plane if abs(u @ d) < ALIGNMENT_EVIDENCE]
+    moved = np.zeros(3) if moved_world is None else np.asarray(moved_world, dtype=float)
+    if moved.shape != (3,) or not np.all(np.isfinite(moved)):
+        raise InputError("probe_directions needs a finite 3-vector for the grasp's displacement")
+    moved = moved - (moved @ normal) * normal
+    # Which way the evidence says the closing stop is: along the stalled pull, or back along the motion.
+    shut = -_unit(moved) if np.linalg.norm(moved) >= MOVED_EVIDENCE_M else d
+    tried = [u for u in in_plane if u @ shut >= ALIGNMENT_EVIDENCE]
+    first = [u for u in in_plane if u @ shut <= -ALIGNMENT_EVIDENCE]
+    rest = [u for u in in_plane if abs(u @ shut) < ALIGNMENT_EVIDENCE]
     candidates = first + rest + [normal] + ([-d] if -d @ normal >= -MAX_INTO_PANEL_COSINE else []) + tried
     directions: list[np.ndarray] = []
     for u in candidates:
@@ -191,14 +206,17 @@ class Exploration:
         R_world_part_tcp: the TCP's orientation that gives the handle's axes (x along the bar, y across
             it, z into the panel): the part's, not the stalled arm's, which the pull has deflected by a
             few degrees. Default: ``T_world_grasp``'s.
+        moved_world: the grasp's displacement since the opening started (orders the probes, see
+            :func:`probe_directions`). Default: none.
     """
 
     def __init__(self, T_world_grasp: np.ndarray, T_world_setpoint: np.ndarray, guess_velocity_world: np.ndarray,
-                 config, t0: float, R_world_part_tcp: np.ndarray | None = None):
+                 config, t0: float, R_world_part_tcp: np.ndarray | None = None,
+                 moved_world: np.ndarray | None = None):
         self.T_start = np.array(T_world_grasp, dtype=float)
         R = self.T_start[:3, :3]
         A = R if R_world_part_tcp is None else np.asarray(R_world_part_tcp, dtype=float)
-        self.directions = probe_directions(guess_velocity_world, A[:, 0], A[:, 1], -A[:, 2])
+        self.directions = probe_directions(guess_velocity_world, A[:, 0], A[:, 1], -A[:, 2], moved_world)
         R_set = np.asarray(T_world_setpoint, dtype=float)[:3, :3]
         self._release_rotvec = np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R.T @ R_set)))
         release_s = 1.5 * float(np.linalg.norm(self._release_rotvec)) / config.approach_speed_rad_s

@@ -17,7 +17,9 @@ along y hold it. Steps:
 2. The handle is what stands off that face near the click: pixels within ``search_radius_m`` of the click
    (measured in the face plane) that lie between ``min_standoff_m`` and ``max_standoff_m`` in front of it,
    whose foot on the plane falls on the part's mask (so a neighbouring front's handle is not taken). Of
-   their connected pieces in the image, the one holding the click, else the nearest to it.
+   their connected pieces in the image, the one holding the click, else the nearest to it. A piece that
+   holds the click is taken even where its feet fall off the mask: the user clicked that handle (a window's
+   bar on its sash's stile, while the mask holds only the pane behind the click).
 3. Its shape is read off its footprint on the face, by principal axes: a **bar** (vertical, horizontal or
    slanted; longer than ``bar_elongation`` times its width) is grasped across its long axis; a **knob**
    (a round or square pull, no long axis) is grasped with the fingers closing horizontally, x up along the
@@ -110,10 +112,14 @@ def handle_grasp(frame: RGBDFrame, part: PartMask, config: HandleGraspConfig | N
     candidates = near & standing_off
     on_part = candidates & _feet_on_part(frame, part.mask, feet, config.mask_dilation_px)
     where = f"the click (u, v) = {part.click_px}"
-    if on_part.sum() < config.min_handle_points:
+    clicked = _clicked_piece(frame.depth_m.shape, pixels, candidates, part.click_px)
+    if on_part.sum() < config.min_handle_points and clicked.sum() < config.min_handle_points:
         raise PerceptionError(f"no handle stands off the part within {100 * config.search_radius_m:.0f} cm of {where} "
                               f"({int(on_part.sum())} points); a recessed pull or a flat panel has no grasp here")
-    piece = _nearest_piece(frame.depth_m.shape, pixels, candidates, on_part, feet, click_foot, part.click_px)
+    if clicked.sum() >= config.min_handle_points:
+        piece = clicked  # the user clicked this handle: it is the one, wherever its feet fall on the mask
+    else:
+        piece = _nearest_piece(frame.depth_m.shape, pixels, candidates, on_part, feet, click_foot, part.click_px)
     if piece.sum() < config.min_handle_points:
         raise PerceptionError(f"the handle near {where} shows only {int(piece.sum())} points, fewer than "
                               f"{config.min_handle_points}; click nearer the handle or view it from closer")
@@ -154,6 +160,17 @@ def _feet_on_part(frame: RGBDFrame, mask: np.ndarray, feet_cam: np.ndarray, dila
     on_part = np.zeros(len(feet_cam), dtype=bool)
     on_part[inside] = grown[fv[inside], fu[inside]]
     return on_part
+
+
+def _clicked_piece(shape, pixels, candidates, click_px) -> np.ndarray:
+    """The connected piece (in the image) of candidate pixels that holds the clicked pixel (none: all False)."""
+    image = np.zeros(shape, dtype=bool)
+    image[pixels[candidates, 1], pixels[candidates, 0]] = True
+    labels, _ = ndimage.label(image, structure=_EIGHT_CONNECTED)
+    at_click = labels[click_px[1], click_px[0]]
+    if at_click == 0:
+        return np.zeros(len(pixels), dtype=bool)
+    return candidates & (labels[pixels[:, 1], pixels[:, 0]] == at_click)
 
 
 def _nearest_piece(shape, pixels, candidates, on_part, feet, click_foot, click_px) -> np.ndarray:

@@ -36,17 +36,33 @@ _EIGHT_CONNECTED = ndimage.generate_binary_structure(2, 2)
 
 
 def refuse_floor(frame, plane: Plane, click_cam: np.ndarray, cfg, where: str) -> None:
-    """Refuse a click on the floor: a horizontal plane less than ``floor_height_m`` above z = 0.
+    """Refuse a click whose plane is the floor: horizontal, and less than ``floor_height_m`` above z = 0
+    where the click's foot meets it (the plane's height, not the click's: a click on a low handle in front
+    of the floor has the floor's plane behind it, and :func:`seed_plane` takes the floor only when nothing
+    else is there).
 
     Only low planes: an oven door or a flap opened towards horizontal is a part to click on (measured on
     unseen cabinets: 6 of 126 views of opened fronts were refused while every horizontal plane was).
     """
     n_world = frame.T_world_cam[:3, :3] @ plane.normal
     tilt_deg = math.degrees(math.acos(min(1.0, abs(float(n_world[2])))))
-    height_m = float(frame.T_world_cam[2, :3] @ click_cam + frame.T_world_cam[2, 3])
+    foot_cam = click_cam - (float(plane.normal @ click_cam) - plane.offset) * plane.normal
+    height_m = float(frame.T_world_cam[2, :3] @ foot_cam + frame.T_world_cam[2, 3])
     if tilt_deg < cfg.horizontal_tolerance_deg and height_m < cfg.floor_height_m:
         raise PerceptionError(f"{where} is on a horizontal surface (the floor: {height_m:.2f} m high, normal "
                               f"{tilt_deg:.0f} deg from vertical), not on a door or drawer front")
+
+
+def floor_proposals(n_hyp: np.ndarray, on: np.ndarray, points: np.ndarray, T_world_cam, cfg) -> np.ndarray:
+    """Which plane proposals are the floor: horizontal within ``horizontal_tolerance_deg``, with the mean
+    world height of their supporting ``points`` below ``floor_height_m``. ``on``: (points, proposals)."""
+    T = np.asarray(T_world_cam, dtype=float)
+    up = n_hyp @ T[2, :3]  # the world z component of each (camera-frame) normal
+    flat = np.abs(up) > math.cos(math.radians(cfg.horizontal_tolerance_deg))
+    z = points @ T[2, :3] + T[2, 3]
+    counts = on.sum(axis=0)
+    height = (z @ on.astype(np.float64)) / np.maximum(counts, 1)
+    return flat & (counts > 0) & (height < cfg.floor_height_m)
 
 
 def colour_grooves(rgb: np.ndarray, cfg) -> np.ndarray:
@@ -62,7 +78,8 @@ def seed_window(frame, ui, vi, cfg) -> tuple[slice, slice]:
     return slice(max(vi - r, 0), vi + r + 1), slice(max(ui - r, 0), ui + r + 1)
 
 
-def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: str) -> tuple[Plane, float]:
+def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: str,
+               T_world_cam=None) -> tuple[Plane, float]:
     """The plane of the clicked part: the best-supported plane in the window, or a well-supported plane
     nearer to the click in front of it.
 
@@ -91,6 +108,10 @@ def seed_plane(points, normals, window, click_cam, sigma_m: float, cfg, where: s
 
     on = on_planes(p[counted], n[counted])
     height = n_hyp @ click_cam - offsets  # > 0: the click is in front of the plane
+    if T_world_cam is not None:
+        floor = floor_proposals(n_hyp, on, p[counted], T_world_cam, cfg)
+        if not floor.all():  # (only floor around the click: the caller's refuse_floor says so)
+            n_hyp, offsets, on, height = n_hyp[~floor], offsets[~floor], on[:, ~floor], height[~floor]
     on_counts = on.astype(np.float32)  # supports as one matrix product (exact: counts < 2^24)
     free, limit, first, h_chosen = np.ones(len(on), bool), np.inf, None, None
     for _ in range(3):

@@ -66,7 +66,8 @@ def geometric_mask(frame, ui, vi, cfg, where) -> tuple[np.ndarray, Plane]:
     seed_points = seed.points()
     seed_normals = normals_cam(seed_points, step_px)
     click_cam = seed_points[vi - seed_box[0], ui - seed_box[2]]
-    plane, tolerance = seed_plane(seed_points, seed_normals, seed.local(window), click_cam, sigma_m, cfg, where)
+    plane, tolerance = seed_plane(seed_points, seed_normals, seed.local(window), click_cam, sigma_m, cfg, where,
+                                   T_world_cam=frame.T_world_cam)
     refuse_floor(frame, plane, click_cam, cfg, where)
     box = _initial_roi(frame, plane, tolerance, click_cam, window, guard, cfg)
     while True:
