@@ -186,6 +186,50 @@ def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
         assert lowest >= min(surface) - 0.03  # ... and a close one
 
 
+def test_the_plane_clearance_of_the_arm_bounds_every_geom_from_the_planes_side():
+    kinematics = RobotKinematics(base_pose_world((1.0, 2.0, 0.3), 0.7))
+    model, data = kinematics.model, mujoco.MjData(kinematics.model)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = rng.uniform(-2.0, 2.0, 7)
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        point = np.array([1.0, 2.0, 0.8]) + rng.uniform(-0.5, 0.5, 3)
+        clearance = kinematics.plane_clearance_m(q, point, normal)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        distances = []
+        for g in range(1, model.ngeom):  # points filling each geom's box (a capsule lies inside its box)
+            points = rng.uniform(-1.0, 1.0, (4000, 3)) * model.geom_aabb[g, 3:] + model.geom_aabb[g, :3]
+            base = data.geom_xpos[g] + points @ data.geom_xmat[g].reshape(3, 3).T
+            world = base @ kinematics.T_world_base[:3, :3].T + kinematics.T_world_base[:3, 3]
+            distances.append(((world - point) @ normal).min())
+        assert clearance <= min(distances) + 1e-9  # a bound ...
+        assert clearance >= min(distances) - 0.01  # ... and a tight one (the box's corners are sampled closely)
+
+
+def test_the_base_pose_keeps_the_approach_from_home_in_front_of_the_handles_plane():
+    """A drawer's bar 1 m high: without the check, the best pose stands 0.55 m from it with the lift at
+    its lowest, and the joint motion from home to the pre-grasp sweeps the arm 8 cm through the front
+    (campaign seed 5, #21: the home posture at the chosen pose pushed the front above open)."""
+    from dataclasses import replace
+
+    from screwgraph.control.grasp_motions import approach_sweep_clearance_m
+
+    T = _handle((2.0, 1.0, 1.0))
+    hypotheses = [h for h in opening_hypotheses(T) if h.label == "drawer"]
+    clearances = {}
+    for name, config in {"off": replace(BasePlacementConfig(), approach_clearance_m=-1e9),
+                         "on": BasePlacementConfig()}.items():
+        placement = choose_base_pose(T, hypotheses, MOBILE_BASE.lift_heights_m, config=config)
+        kinematics = RobotKinematics(placement.T_world_base)
+        ik = DifferentialIK(kinematics, OpeningConfig().ik)
+        _, q_pre, _ = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T, OpeningConfig())
+        clearances[name] = approach_sweep_clearance_m(kinematics, HOME_Q_RAD, q_pre, T)
+        assert placement.inside == ("drawer",), name
+    assert clearances["off"] < -0.05 and clearances["on"] >= BasePlacementConfig().approach_clearance_m, clearances
+
+
 def test_the_lift_raises_the_arm_for_a_high_top_flap_that_is_out_of_reach_0_3_m_up():
     # Campaign seed 4, #86: a top flap's horizontal bar 1.10 m high, 29 cm below its hinge; the true
     # path (to 60 deg plus the lead) from the grasp the camera's view gave.

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import gtsam
+import mink
 import mujoco
 import numpy as np
 import pytest
@@ -602,3 +603,74 @@ def test_a_grasp_that_moved_before_the_stall_is_probed_onwards_first_and_back_la
     assert np.allclose(small[0], ACROSS)
     with pytest.raises(InputError, match="finite 3-vector for the grasp's displacement"):
         probe_directions(pull, BAR, ACROSS, NORMAL, moved_world=np.array([np.nan, 0.0, 0.0]))
+
+
+# --- the floor as an IK limit ------------------------------------------------------------------------------
+
+
+def test_floor_limit_rows_are_the_height_rates_of_the_lowest_corners():
+    """Each row of G dq <= h is minus the rate of a geom's lowest bounding-box corner height, checked against
+    central differences of the heights (a corner that switches under the step would break the check, so
+    the steps are small)."""
+    from screwgraph.control.floor_limit import FloorLimit
+
+    kinematics = RobotKinematics(base_pose_world((0.4, -0.2, 0.02), 0.6))
+    limit = FloorLimit(kinematics.model, kinematics.T_world_base, clearance_m=0.02, detection_m=2.0)
+    configuration = mink.Configuration(kinematics.model)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = np.clip(HOME_Q_RAD + rng.uniform(-1.0, 1.0, 7), JOINT_LIMITS.lower_rad, JOINT_LIMITS.upper_rad)
+        configuration.update(q)
+        G, h = limit.compute_qp_inequalities(configuration, 0.01)
+        _, height = limit.lowest_points(configuration.data)
+        eps, rates = 1e-6, np.zeros((kinematics.model.ngeom, 7))
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = eps
+            heights = []
+            for sign in (1.0, -1.0):
+                configuration.update(q + sign * dq)
+                heights.append(limit.lowest_points(configuration.data)[1])
+            rates[:, i] = (heights[0] - heights[1]) / (2 * eps)
+        # Rows for the geoms whose height the joints change (not the fixed base, nor link 1 turning about z).
+        moving = np.flatnonzero(np.linalg.norm(rates, axis=1) > 1e-6)
+        assert [kinematics.model.geom(g).name for g in moving][:2] == ["link2_geom", "link3_geom"]
+        assert G.shape == (len(moving), 7)
+        np.testing.assert_allclose(-G, rates[moving], atol=1e-5)
+        np.testing.assert_allclose(h, limit.gain * (height[moving] - 0.02))
+        configuration.update(q)
+
+
+def test_ik_keeps_the_arm_above_the_floor_on_its_way_to_a_target_at_the_floor():
+    """A TCP target 6 cm above the floor, 0.7 m in front of a base 2 cm up: without the limit the wrist
+    sinks below the floor; with it every moving geom stays above it, at the clearance to within the
+    linearised bound's 2 mm (a corner's height is not linear in the joint angles)."""
+    kinematics = RobotKinematics(base_pose_world((0.0, 0.0, 0.02)))
+    T_target = np.eye(4)
+    T_target[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # approach along +x
+    T_target[:3, 3] = [0.7, 0.0, 0.06]
+    lowest = {}
+    for clearance in (None, 0.02):
+        ik = DifferentialIK(kinematics, IKConfig(floor_clearance_m=clearance))
+        q, low = HOME_Q_RAD.copy(), np.inf
+        for _ in range(600):
+            q = ik.step(q, T_target, 0.01)
+            low = min(low, kinematics.lowest_point_world_m(q))
+        lowest[clearance] = low
+    assert lowest[None] < 0.0, lowest  # the target's posture puts the wrist through the floor
+    assert lowest[0.02] >= 0.02 - 2e-3, lowest
+
+
+@pytest.mark.parametrize("keywords, message", [
+    ({"clearance_m": -0.01}, "floor clearance must be finite and >= 0 m"),
+    ({"detection_m": 0.0}, "floor detection distance must be a positive number of metres"),
+    ({"gain": 1.5}, r"floor limit's gain must be in \(0, 1\]"),
+])
+def test_floor_limit_rejects_bad_settings_with_what_was_wrong(keywords, message):
+    from screwgraph.control.floor_limit import FloorLimit
+
+    with pytest.raises(InputError, match=message):
+        FloorLimit(RobotKinematics().model, np.eye(4), **keywords)
+    if "clearance_m" in keywords:
+        with pytest.raises(InputError, match=r"IKConfig.floor_clearance_m must be None or in \[0, 1\) m"):
+            IKConfig(floor_clearance_m=keywords["clearance_m"])

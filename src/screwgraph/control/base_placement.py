@@ -22,13 +22,15 @@ its pre-grasp and follows each likely path with margin:
    best candidate of each distance from the handle goes first;
 3. **IK samples** decide among the best ``n_ik_candidates`` (up to ``max_ik_candidates`` while none has
    every path inside): the pre-grasp and grasp
-   (:func:`~screwgraph.control.grasp_motions.plan_grasp`), then IK continued from the grasp along each path
+   (:func:`~screwgraph.control.grasp_motions.plan_grasp`), with the arm above the floor there and in
+   front of the handle's plane all the way from the home posture to the pre-grasp, then IK continued from the grasp along each path
    to ``path_samples`` points, the gripper turning with the part by ``rotation_fraction`` about the
    bar and the closing axis (the controller leaves those rotations free, and the pads drag the gripper
    along: measured 60-70 %); a path counts
    when every sample converges with every joint at least ``min_joint_margin`` (a fraction of its range)
    from its limits, the elbow bent by ``min_elbow_bend_deg`` at least and the arm ``floor_clearance_m``
-   above the floor. The most weight wins, then the largest joint margin.
+   above the floor. The most weight wins, then a pre-grasp standoff of at least ``preferred_standoff_m``,
+   then the largest joint margin.
 
 The base stays still while opening (the paper's set-up). Units: metres, radians; frames: world.
 """
@@ -43,7 +45,13 @@ import mujoco
 import numpy as np
 
 from screwgraph.control.differential_ik import DifferentialIK
-from screwgraph.control.grasp_motions import follow_measured_rotation, grasp_candidates, plan_grasp
+from screwgraph.control.grasp_motions import (
+    APPROACH_CLEARANCE_M,
+    approach_sweep_clearance_m,
+    follow_measured_rotation,
+    grasp_candidates,
+    plan_grasp,
+)
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import hinge_lever_m, target_pose
 from screwgraph.control.robot_kinematics import RobotKinematics, arm_kinematics_model, base_pose_world
@@ -92,6 +100,19 @@ class BasePlacementConfig:
     #: The arm's links keep this far above the floor at the grasp, its pre-grasp and every IK sample (with
     #: the lift low, the wrist reaching a bottom flap touched the floor: campaign seed 4, #3).
     floor_clearance_m: float = 0.03
+    #: The arm's links stay in front of the plane through the handle's centre (the face's plane, moved out
+    #: to the bar axis, where the neighbours' bars are too) by this much along the joint motion from the
+    #: home posture to the pre-grasp (:func:`~screwgraph.control.grasp_motions.approach_sweep_clearance_m`):
+    #: the approach the controller makes after the base has moved. Campaign seed 5, #21: the home posture
+    #: at the chosen pose put the gripper 3 cm into the front above the target, which pushed it 13 deg
+    #: open before the approach began.
+    approach_clearance_m: float = APPROACH_CLEARANCE_M
+    #: A pre-grasp at least this far in front of the bar is preferred (after the paths' weight, before the
+    #: joint margin): its open fingers' tips stay 4 cm in front of the bar, and of a neighbouring front's
+    #: bar beside it, at the end of the joint motion onto it. At the 4 cm the controller accepts, they are
+    #: 1.25 cm in front, and the joint motion's end swept a pad into the bar of the front above (campaign
+    #: seed 5, #17 and #98: `unreachable before the grasp`).
+    preferred_standoff_m: float = 0.07
     ik_dt_s: float = 0.03  #: the IK's step here (the controller's is 0.01 s): three times fewer iterations
     #: The platform's footprint around the arm's base (m: back, front, half width) and its clearance from
     #: the handle's paths and the part's face.
@@ -322,6 +343,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         margin = _joint_margin(np.stack([q_grasp, q_pre]), lower, upper)
         if min(kinematics.lowest_point_world_m(q) for q in (q_pre, q_grasp)) < config.floor_clearance_m:
             continue  # the arm would touch the floor at the grasp
+        if approach_sweep_clearance_m(kinematics, HOME_Q_RAD, q_pre, T_world_handle) < config.approach_clearance_m:
+            continue  # the approach from the home posture would sweep the arm through the part's face
         inside, outside, weight = [], [], 0.0
         T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
         for h in hypotheses:
@@ -343,10 +366,10 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                 margin = min(margin, path_margin)
             else:
                 outside.append(h.label)
-        score = (round(weight, 6), margin)
+        score = (round(weight, 6), standoff >= config.preferred_standoff_m - 1e-9, margin)
         if best is None or score > best[0]:
             best = (score, T_world_base, tuple(inside), tuple(outside), margin, standoff)
-        if not outside and margin >= config.good_joint_margin:
+        if not outside and margin >= config.good_joint_margin and standoff >= config.preferred_standoff_m - 1e-9:
             break  # every path inside with room to spare: no other pose can do better on weight
     if best is None:
         raise InputError(f"no base pose reaches the grasp at ({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) "

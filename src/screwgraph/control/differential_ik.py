@@ -6,11 +6,13 @@ the robot-only kinematics model of :mod:`screwgraph.control.robot_kinematics`. O
     min_dq  || W_f (J_f dq + g e_f) ||^2 + || W_p (dq + q - q_posture) ||^2 + mu ||dq||^2
     s.t.    gain_lim (q_min + m - q) <= dq <= gain_lim (q_max - m - q)      (mink.ConfigurationLimit)
             -s v_max dt <= dq <= s v_max dt                                  (mink.VelocityLimit)
+            z_i(q) + dz_i/dq dq >= c   for the arm's geoms near the floor    (FloorLimit)
 
 with daqp, where ``e_f = log(T_grasp_target)`` is the TCP's pose error as a body twist, ``J_f`` its
 Jacobian, ``W_f`` the position/orientation costs, ``g`` the task gain, the posture task a small-weight
 pull towards ``q_posture`` (it resolves the arm's redundancy), ``m`` a margin inside the datasheet ranges
-and ``s`` a safety factor on the datasheet speeds. The result ``q + dq`` is therefore always inside the
+and ``s`` a safety factor on the datasheet speeds, and ``c`` the floor clearance that every moving geom
+of the arm keeps above the world's z = 0 (:mod:`screwgraph.control.floor_limit`). The result ``q + dq`` is therefore always inside the
 joint ranges and at most ``s v_max dt`` from ``q``, whatever the target (also an unreachable one: the
 step then moves as close as the bounds allow). The fingers are not in the kinematics model, so IK never
 moves them.
@@ -27,6 +29,7 @@ from dataclasses import dataclass
 import mink
 import numpy as np
 
+from screwgraph.control.floor_limit import FloorLimit
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import (
@@ -55,6 +58,9 @@ class IKConfig:
             compliant arm to deflect beyond its set point without reaching a range end.
         limit_gain: mink's ConfigurationLimit gain (fraction of the distance to a bound crossed per step).
         damping: Levenberg-Marquardt damping ``mu`` of the QP (keeps steps bounded near singularities).
+        floor_clearance_m: the height above the world's z = 0 (the floor) that the arm's moving geoms keep
+            (their bounding boxes); None: no floor. A step from a configuration already below it (a start
+            the caller put there) runs without the floor.
     """
 
     position_cost: float = 1.0
@@ -66,6 +72,7 @@ class IKConfig:
     limit_margin_rad: float = float(np.deg2rad(3.0))
     limit_gain: float = 0.95
     damping: float = 1e-4
+    floor_clearance_m: float | None = 0.02
 
     def __post_init__(self):
         for name in ("position_cost", "orientation_cost", "posture_cost", "damping"):
@@ -78,6 +85,9 @@ class IKConfig:
                 raise InputError(f"IKConfig.{name} must be in (0, 1], got {value!r}")
         if not (np.isfinite(self.limit_margin_rad) and 0.0 <= self.limit_margin_rad < np.deg2rad(30.0)):
             raise InputError(f"IKConfig.limit_margin_rad must be in [0, 30 deg), got {self.limit_margin_rad!r}")
+        if self.floor_clearance_m is not None and not (np.isfinite(self.floor_clearance_m)
+                                                       and 0.0 <= self.floor_clearance_m < 1.0):
+            raise InputError(f"IKConfig.floor_clearance_m must be None or in [0, 1) m, got {self.floor_clearance_m!r}")
         if len(self.posture_q_rad) != len(ARM_JOINT_NAMES):
             raise InputError(f"IKConfig.posture_q_rad needs {len(ARM_JOINT_NAMES)} angles")
 
@@ -129,9 +139,12 @@ class DifferentialIK:
         self._posture_task = mink.PostureTask(model, cost=config.posture_cost)
         self._posture_task.set_target(np.asarray(config.posture_q_rad, dtype=float))
         velocity = mink.VelocityLimit(model, dict(zip(ARM_JOINT_NAMES, config.max_velocity_rad_s)))
-        self._limits = [mink.ConfigurationLimit(model, config.limit_gain, config.limit_margin_rad), velocity]
+        floor = [] if config.floor_clearance_m is None else \
+            [FloorLimit(model, self.kinematics.T_world_base, config.floor_clearance_m)]
+        self._limits = [mink.ConfigurationLimit(model, config.limit_gain, config.limit_margin_rad), velocity, *floor]
         # Fallback when q lies inside the margin band and returning to the inner range would take more than
-        # one velocity-limited step: bound by the datasheet ranges only (q itself is inside them).
+        # one velocity-limited step: bound by the datasheet ranges only (q itself is inside them); and
+        # when q is below the floor's clearance already (the rows cannot all be met in one step).
         self._fallback_limits = [mink.ConfigurationLimit(model, config.limit_gain, 0.0), velocity]
         self._tasks = [self._frame_task, self._posture_task]
         self._frame_only = [self._frame_task]

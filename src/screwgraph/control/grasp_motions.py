@@ -109,6 +109,25 @@ def _walk_back(ik: DifferentialIK, q_grasp: np.ndarray, T_grasp: np.ndarray,
     return q, reached
 
 
+#: Points of the approach's joint motion at which :func:`approach_sweep_clearance_m` checks the arm.
+APPROACH_SWEEP_SAMPLES = 20
+#: How far in front of the handle's plane the approach keeps the arm: a neighbouring bar's front is 1 cm
+#: in front of the plane through its axis, and the arm tracks its set point to about 1 cm.
+APPROACH_CLEARANCE_M = 0.02
+
+
+def approach_sweep_clearance_m(kinematics, q_start: np.ndarray, q_pre: np.ndarray,
+                               T_world_handle: np.ndarray) -> float:
+    """The arm's smallest distance in front of the plane through the handle's centre (normal: the handle's
+    z, out of the part) along the joint motion from ``q_start`` to the pre-grasp ``q_pre``, the pre-grasp
+    itself left out (its fingers reach towards the bar by design). Negative: the motion sweeps the arm
+    through the plane where the part's face and its neighbours' handles are (campaign seed 5, #17: a pad
+    tip, 5 mm in front of that plane, hit the bar of the front above, near the end of the motion)."""
+    fractions = np.linspace(0.0, 1.0, APPROACH_SWEEP_SAMPLES + 1)[:-1]
+    return min(kinematics.plane_clearance_m(q_start + f * (q_pre - q_start), T_world_handle[:3, 3],
+                                            T_world_handle[:3, 2]) for f in fractions)
+
+
 def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray, T_world_handle: np.ndarray,
                config: OpeningConfig, dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The grasp pose, pre-grasp configuration and standoff to use, or None if no grasp is reachable.
@@ -116,8 +135,10 @@ def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray,
     For each of the two grasp orientations, IK is solved for the grasp pose, then walked back along the
     approach axis in 1 cm steps up to ``pregrasp_distance_m``: low handles close to the base allow less
     than the full standoff before the elbow reaches its range end. Of the orientations with at least
-    ``min_pregrasp_distance_m``, the one whose two configurations keep the joints farthest from their
-    limits wins (ties: the smaller rotation from the current TCP orientation ``T_world_tcp``). ``dt_s`` is the
+    ``min_pregrasp_distance_m``, one whose joint motion from ``q_start`` to the pre-grasp keeps the arm
+    :data:`APPROACH_CLEARANCE_M` in front of the handle's plane (:func:`approach_sweep_clearance_m`) wins
+    over one that comes nearer; then the one whose two configurations keep the joints farthest from their limits (ties: the
+    smaller rotation from the current TCP orientation ``T_world_tcp``). ``dt_s`` is the
     IK's step (:meth:`~screwgraph.control.differential_ik.DifferentialIK.solve`): larger is faster, coarser.
     """
     lower, upper = config.ik.lower_rad, config.ik.upper_rad
@@ -132,7 +153,8 @@ def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray,
         qs = np.stack([q_grasp, q_pre])
         margin = float(np.min(np.minimum(qs - lower, upper - qs) / (upper - lower)))
         rotation = pose_error(T_world_tcp, T_grasp)[1]
-        score = (round(margin, 3), -rotation)
+        clear = approach_sweep_clearance_m(ik.kinematics, q_start, q_pre, T_world_handle) >= APPROACH_CLEARANCE_M
+        score = (clear, round(margin, 3), -rotation)
         if best is None or score > best[0]:
             best = (score, T_grasp, q_pre, standoff)
     return None if best is None else best[1:]

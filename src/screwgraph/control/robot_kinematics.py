@@ -93,14 +93,21 @@ class RobotKinematics:
     def lowest_point_world_m(self, q_rad: np.ndarray) -> float:
         """The height of the arm's lowest point above the world's z = 0 (its links, gripper and pads; the
         fixed base left out), from each geom's bounding box: what must stay clear of the floor."""
+        return self.plane_clearance_m(q_rad, np.zeros(3), np.array([0.0, 0.0, 1.0]))
+
+    def plane_clearance_m(self, q_rad: np.ndarray, point_world: np.ndarray, normal_world: np.ndarray) -> float:
+        """The smallest signed distance of the arm's geoms (bounding boxes; the fixed base left out) from the
+        plane through ``point_world`` with unit ``normal_world``, positive on the normal's side."""
         self.T_base_grasp(q_rad)
         d, m = self._data, self.model
         half = m.geom_aabb[1:, 3:]
         R = d.geom_xmat[1:].reshape(-1, 3, 3)
         centre = d.geom_xpos[1:] + np.einsum("nij,nj->ni", R, m.geom_aabb[1:, :3])
-        R_world = self.T_world_base[:3, :3] @ R  # (n, 3, 3)
-        z = (centre @ self.T_world_base[:3, :3].T)[:, 2] + self.T_world_base[2, 3]
-        return float(np.min(z - np.sum(np.abs(R_world[:, 2, :]) * half, axis=1)))
+        n_base = self.T_world_base[:3, :3].T @ np.asarray(normal_world, dtype=float)
+        offset = float(np.asarray(normal_world, dtype=float) @ (np.asarray(point_world, dtype=float)
+                                                                  - self.T_world_base[:3, 3]))
+        extent = np.sum(np.abs(np.einsum("nji,j->ni", R, n_base)) * half, axis=1)
+        return float(np.min(centre @ n_base - offset - extent))
 
     def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
         """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""
