@@ -162,15 +162,22 @@ def test_open_with_a_mobile_base_says_where_it_stood(capsys):
     assert result["base"]["summary"].startswith("base placed at x ")
 
 
-def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
+def _posed_arms(seed: int):
+    """Five random postures of an arm on a base at (1, 2, 0.3) m turned 0.7 rad: (kinematics, its model, a
+    data with the posture's forward kinematics, q, the generator for the test's own draws)."""
     kinematics = RobotKinematics(base_pose_world((1.0, 2.0, 0.3), 0.7))
     model, data = kinematics.model, mujoco.MjData(kinematics.model)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     for _ in range(5):
         q = rng.uniform(-2.0, 2.0, 7)
-        lowest = kinematics.lowest_point_world_m(q)
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
+        yield kinematics, model, data, q, rng
+
+
+def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
+    for kinematics, model, data, q, rng in _posed_arms(3):
+        lowest = kinematics.lowest_point_world_m(q)
         surface = []
         for g in range(1, model.ngeom):  # the capsules' and boxes' surfaces, sampled
             radius, half_length = model.geom_size[g][:2]
@@ -187,17 +194,11 @@ def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
 
 
 def test_the_plane_clearance_of_the_arm_bounds_every_geom_from_the_planes_side():
-    kinematics = RobotKinematics(base_pose_world((1.0, 2.0, 0.3), 0.7))
-    model, data = kinematics.model, mujoco.MjData(kinematics.model)
-    rng = np.random.default_rng(4)
-    for _ in range(5):
-        q = rng.uniform(-2.0, 2.0, 7)
+    for kinematics, model, data, q, rng in _posed_arms(4):
         normal = rng.normal(size=3)
         normal /= np.linalg.norm(normal)
         point = np.array([1.0, 2.0, 0.8]) + rng.uniform(-0.5, 0.5, 3)
         clearance = kinematics.plane_clearance_m(q, point, normal)
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
         distances = []
         for g in range(1, model.ngeom):  # points filling each geom's box (a capsule lies inside its box)
             points = rng.uniform(-1.0, 1.0, (4000, 3)) * model.geom_aabb[g, 3:] + model.geom_aabb[g, :3]
