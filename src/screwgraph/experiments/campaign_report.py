@@ -148,7 +148,7 @@ def _plot_outcomes(s: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     kinds = list(s["by_kind"])
-    fig, ax = plt.subplots(figsize=(8.0, 0.5 * len(kinds) + 1.8))
+    fig, ax = plt.subplots(figsize=(9.5, 0.5 * len(kinds) + 1.8))
     left = [0] * len(kinds)
     for label in ["success", *FAILURE_CLASSES]:
         counts = [s["by_kind"][k]["successes"] if label == "success" else s["by_kind"][k]["failures"].get(label, 0)
@@ -163,7 +163,7 @@ def _plot_outcomes(s: dict, path: Path) -> None:
     ax.set_xlabel("trials")
     ax.set_xlim(0, max(left) * 1.25 if max(left) else 1)
     ax.set_title(s["headline"], fontsize=8)
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)  # beside the bars, never over them
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
