@@ -366,10 +366,11 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                 margin = min(margin, path_margin)
             else:
                 outside.append(h.label)
-        score = (round(weight, 6), standoff >= config.preferred_standoff_m - 1e-9, margin)
+        good_standoff = standoff >= config.preferred_standoff_m - 1e-9
+        score = (round(weight, 6), good_standoff, margin)
         if best is None or score > best[0]:
             best = (score, T_world_base, tuple(inside), tuple(outside), margin, standoff)
-        if not outside and margin >= config.good_joint_margin and standoff >= config.preferred_standoff_m - 1e-9:
+        if not outside and margin >= config.good_joint_margin and good_standoff:
             break  # every path inside with room to spare: no other pose can do better on weight
     if best is None:
         raise InputError(f"no base pose reaches the grasp at ({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) "

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 from mink.limits import Constraint
 
+from screwgraph.control.robot_kinematics import box_corners_against
 from screwgraph.errors import InputError
 
 #: Geoms whose height rate (per rad) is below this cannot be moved off the floor by the joints.
@@ -64,12 +65,7 @@ class FloorLimit(mink.Limit):
 
     def lowest_points(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Each geom's lowest bounding-box corner in the base frame (n, 3) and its height above the floor (n,)."""
-        m = self.model
-        R = data.geom_xmat[self._geoms].reshape(-1, 3, 3)
-        centre = data.geom_xpos[self._geoms] + np.einsum("nij,nj->ni", R, m.geom_aabb[self._geoms, :3])
-        half = m.geom_aabb[self._geoms, 3:]
-        down_local = -np.einsum("nji,j->ni", R, self.up_base)  # the down direction in each geom's frame
-        corner = centre + np.einsum("nij,nj->ni", R, np.sign(down_local) * half)
+        corner = box_corners_against(self.model, data, self.up_base, self._geoms)
         return corner, corner @ self.up_base + self.base_height_m
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> Constraint:

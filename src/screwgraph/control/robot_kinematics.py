@@ -60,6 +60,17 @@ def _check_pose(T: np.ndarray, what: str) -> np.ndarray:
     return T
 
 
+def box_corners_against(model: mujoco.MjModel, data: mujoco.MjData, direction: np.ndarray,
+                        geoms: np.ndarray) -> np.ndarray:
+    """Each of ``geoms``' bounding-box corners (MuJoCo's ``geom_aabb``, turned with the geom) that lies
+    farthest against the unit ``direction`` (n, 3), all in the model's frame, from ``data``'s kinematics:
+    the lowest corners for the up direction."""
+    R = data.geom_xmat[geoms].reshape(-1, 3, 3)
+    centre = data.geom_xpos[geoms] + np.einsum("nij,nj->ni", R, model.geom_aabb[geoms, :3])
+    against = -np.einsum("nji,j->ni", R, direction)  # the opposite direction in each geom's frame
+    return centre + np.einsum("nij,nj->ni", R, np.sign(against) * model.geom_aabb[geoms, 3:])
+
+
 class RobotKinematics:
     """Forward kinematics of the iiwa's TCP (site ``grasp``) in the world frame.
 
@@ -99,15 +110,11 @@ class RobotKinematics:
         """The smallest signed distance of the arm's geoms (bounding boxes; the fixed base left out) from the
         plane through ``point_world`` with unit ``normal_world``, positive on the normal's side."""
         self.T_base_grasp(q_rad)
-        d, m = self._data, self.model
-        half = m.geom_aabb[1:, 3:]
-        R = d.geom_xmat[1:].reshape(-1, 3, 3)
-        centre = d.geom_xpos[1:] + np.einsum("nij,nj->ni", R, m.geom_aabb[1:, :3])
-        n_base = self.T_world_base[:3, :3].T @ np.asarray(normal_world, dtype=float)
-        offset = float(np.asarray(normal_world, dtype=float) @ (np.asarray(point_world, dtype=float)
-                                                                  - self.T_world_base[:3, 3]))
-        extent = np.sum(np.abs(np.einsum("nji,j->ni", R, n_base)) * half, axis=1)
-        return float(np.min(centre @ n_base - offset - extent))
+        normal = np.asarray(normal_world, dtype=float)
+        n_base = self.T_world_base[:3, :3].T @ normal
+        corners = box_corners_against(self.model, self._data, n_base, np.arange(1, self.model.ngeom))
+        offset = float(normal @ (np.asarray(point_world, dtype=float) - self.T_world_base[:3, 3]))
+        return float(np.min(corners @ n_base - offset))
 
     def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
         """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""

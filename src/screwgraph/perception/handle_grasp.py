@@ -112,14 +112,16 @@ def handle_grasp(frame: RGBDFrame, part: PartMask, config: HandleGraspConfig | N
     candidates = near & standing_off
     on_part = candidates & _feet_on_part(frame, part.mask, feet, config.mask_dilation_px)
     where = f"the click (u, v) = {part.click_px}"
-    clicked = _clicked_piece(frame.depth_m.shape, pixels, candidates, part.click_px)
+    label_of, at_click = _pieces(frame.depth_m.shape, pixels, candidates, part.click_px)
+    clicked = candidates & (label_of == at_click) if at_click else np.zeros(len(pixels), dtype=bool)
     if on_part.sum() < config.min_handle_points and clicked.sum() < config.min_handle_points:
         raise PerceptionError(f"no handle stands off the part within {100 * config.search_radius_m:.0f} cm of {where} "
                               f"({int(on_part.sum())} points); a recessed pull or a flat panel has no grasp here")
-    if clicked.sum() >= config.min_handle_points:
+    if clicked.sum() >= config.min_handle_points or np.any(on_part & clicked):
         piece = clicked  # the user clicked this handle: it is the one, wherever its feet fall on the mask
-    else:
-        piece = _nearest_piece(frame.depth_m.shape, pixels, candidates, on_part, feet, click_foot, part.click_px)
+    else:  # the piece nearest to the click of those standing off the part itself
+        distance = np.where(on_part, np.linalg.norm(feet - click_foot, axis=1), np.inf)
+        piece = candidates & (label_of == label_of[int(np.argmin(distance))])
     if piece.sum() < config.min_handle_points:
         raise PerceptionError(f"the handle near {where} shows only {int(piece.sum())} points, fewer than "
                               f"{config.min_handle_points}; click nearer the handle or view it from closer")
@@ -162,29 +164,14 @@ def _feet_on_part(frame: RGBDFrame, mask: np.ndarray, feet_cam: np.ndarray, dila
     return on_part
 
 
-def _clicked_piece(shape, pixels, candidates, click_px) -> np.ndarray:
-    """The connected piece (in the image) of candidate pixels that holds the clicked pixel (none: all False)."""
+def _pieces(shape, pixels, candidates, click_px) -> tuple[np.ndarray, int]:
+    """The connected pieces (in the image, 8-connected) of the candidate pixels: each pixel's piece label
+    (0: not a candidate), and the label of the piece holding the clicked pixel (0: none does). A piece may
+    overhang the part's edge (a long bar does)."""
     image = np.zeros(shape, dtype=bool)
     image[pixels[candidates, 1], pixels[candidates, 0]] = True
     labels, _ = ndimage.label(image, structure=_EIGHT_CONNECTED)
-    at_click = labels[click_px[1], click_px[0]]
-    if at_click == 0:
-        return np.zeros(len(pixels), dtype=bool)
-    return candidates & (labels[pixels[:, 1], pixels[:, 0]] == at_click)
-
-
-def _nearest_piece(shape, pixels, candidates, on_part, feet, click_foot, click_px) -> np.ndarray:
-    """The connected piece (in the image) of candidate pixels that holds the click, else the one nearest to it
-    of those standing off the part itself; a piece may overhang the part's edge (a long bar does)."""
-    image = np.zeros(shape, dtype=bool)
-    image[pixels[candidates, 1], pixels[candidates, 0]] = True
-    labels, _ = ndimage.label(image, structure=_EIGHT_CONNECTED)
-    label_of = labels[pixels[:, 1], pixels[:, 0]]
-    at_click = labels[click_px[1], click_px[0]]
-    if at_click == 0 or not np.any(on_part & (label_of == at_click)):
-        distance = np.where(on_part, np.linalg.norm(feet - click_foot, axis=1), np.inf)
-        at_click = label_of[int(np.argmin(distance))]
-    return candidates & (label_of == at_click)
+    return labels[pixels[:, 1], pixels[:, 0]], int(labels[click_px[1], click_px[0]])
 
 
 def _grasp_from_points(frame: RGBDFrame, plane: Plane, feet_cam, height, config) -> HandleGrasp:
