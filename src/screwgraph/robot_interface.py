@@ -51,8 +51,9 @@ class RobotInterface(Protocol):
     def set_stiffness(self, stiffness_nm_rad: np.ndarray) -> None:
         """Set the per-joint impedance stiffness (damping follows from it)."""
 
-    def set_gripper(self, closed: bool) -> None:
-        """Close or open the parallel gripper."""
+    def set_gripper(self, closed: bool, open_width_m: float | None = None) -> None:
+        """Close the parallel gripper, or open it: to its full stroke, or to ``open_width_m`` when given
+        (a grasp turned against the part's face opens only so wide that the fingers clear the face)."""
 
     def gripper_width_m(self) -> float:
         """Measured opening of the gripper fingers."""

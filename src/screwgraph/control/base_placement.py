@@ -52,6 +52,7 @@ from screwgraph.control.grasp_motions import (
     grasp_candidates,
     plan_grasp,
 )
+from screwgraph.control.grasp_tilt import GraspTilt
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import hinge_lever_m, target_pose
 from screwgraph.control.robot_kinematics import RobotKinematics, arm_kinematics_model, base_pose_world
@@ -132,6 +133,7 @@ class BasePlacement:
     n_ik_candidates: int
     cpu_s: float
     standoff_m: float = field(default=0.0)
+    grasp_tilt: GraspTilt | None = None  # the grasp turned about the bar, or None: straight
 
     @property
     def position_world_m(self) -> tuple[float, float, float]:
@@ -148,7 +150,8 @@ class BasePlacement:
                 f"{len(self.inside)} of {len(self.inside) + len(self.outside)} predicted paths inside the "
                 f"workspace ({', '.join(self.inside) or 'none'}{outside}), joint margin "
                 f"{100 * self.joint_margin:.0f} % ({self.n_candidates} poses screened, {self.n_ik_candidates} "
-                f"checked by IK, {self.cpu_s:.1f} s)")
+                f"checked by IK, {self.cpu_s:.1f} s)"
+                + ("" if self.grasp_tilt is None else f"; {self.grasp_tilt.summary()}"))
 
 
 #: The generic fronts a handle may belong to when there is no prior (and, with less weight, beside one):
@@ -291,12 +294,16 @@ def _platform_clear(T_world_base: np.ndarray, points: np.ndarray, face_point: np
 def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesis],
                      base_height_m: float | tuple[float, ...],
                      config: BasePlacementConfig = BasePlacementConfig(),
-                     opening: OpeningConfig = OpeningConfig(), facing_hint: np.ndarray | None = None) -> BasePlacement:
+                     opening: OpeningConfig = OpeningConfig(), facing_hint: np.ndarray | None = None,
+                     tilts: tuple[GraspTilt, ...] = ()) -> BasePlacement:
     """The base pose from which the grasp and the most weight of ``hypotheses`` stay inside the workspace.
 
     ``T_world_handle``: the grasp target (z out of the part). ``base_height_m``: the arm's base height
     above the floor, or the heights a lift can put it at (each is tried). Raises InputError when no
-    candidate reaches the grasp with its pre-grasp.
+    candidate reaches the grasp with its pre-grasp. ``tilts``: grasps turned about the bar
+    (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) checked before the straight one at each pose, the
+    most tilted first; the most tilted is chosen unless another brings more weight inside, a preferred
+    standoff, or a joint margin of ``good_joint_margin`` it lacks (:attr:`BasePlacement.grasp_tilt`).
     """
     cpu0 = time.process_time()
     T_world_handle = np.asarray(T_world_handle, dtype=float)
@@ -308,23 +315,17 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
     candidates = [T for T in _candidates(T_world_handle, heights, config, facing_hint)
                   if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
+    options = sorted(tilts, key=lambda t: abs(t.angle_rad), reverse=True) + [None]  # the most tilted first
     screened = []
     for T_world_base in candidates:
         T_base_world = np.linalg.inv(T_world_base)
-        grasp_margin = wrist.margin(T_base_world @ grasp_candidates(T_world_handle)[0])
-        if grasp_margin < config.reach_margin_m:
-            continue
-        weight, smallest = 0.0, grasp_margin
-        for h in hypotheses:
-            margins = [wrist.margin(T_base_world @ grasp_candidates(T)[0]) for T in screen_paths[h.label]]
-            if min(margins) >= config.reach_margin_m:
-                weight += h.weight
-                smallest = min(smallest, min(margins))
-        screened.append(((round(weight, 6), smallest), T_world_base))
+        ranks = [_screen(wrist, T_base_world, T_world_handle, hypotheses, screen_paths,
+                         0.0 if option is None else option.angle_rad, config) for option in options]
+        ranks = [r for r in ranks if r is not None]
+        if ranks:
+            screened.append((max(ranks), T_world_base))
     screened = _spread_over_distances(screened, T_world_handle)
     best = None
-    lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
-    min_elbow = math.radians(config.min_elbow_bend_deg)
     ik_paths = {h.label: _path(h, T_world_handle, config.path_samples) for h in hypotheses}
     checked = 0
     for rank, (_, T_world_base) in enumerate(screened[:config.max_ik_candidates]):
@@ -333,53 +334,94 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         checked += 1
         kinematics = RobotKinematics(T_world_base)
         ik = DifferentialIK(kinematics, opening.ik)
-        planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,
-                             dt_s=config.ik_dt_s)
-        if planned is None:
-            continue
-        T_grasp, q_pre, standoff = planned
-        q_grasp, _ = ik.solve(q_pre, T_grasp, dt_s=config.ik_dt_s, max_steps=400, tolerance_m=2e-4,
-                              tolerance_rad=2e-3)
-        margin = _joint_margin(np.stack([q_grasp, q_pre]), lower, upper)
-        if min(kinematics.lowest_point_world_m(q) for q in (q_pre, q_grasp)) < config.floor_clearance_m:
-            continue  # the arm would touch the floor at the grasp
-        if approach_sweep_clearance_m(kinematics, HOME_Q_RAD, q_pre, T_world_handle) < config.approach_clearance_m:
-            continue  # the approach from the home posture would sweep the arm through the part's face
-        inside, outside, weight = [], [], 0.0
-        T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
-        for h in hypotheses:
-            q, ok, path_margin = q_grasp, True, 1.0
-            for T_handle in ik_paths[h.label]:
-                # The gripper turns with the part by rotation_fraction (measured in the closed loop).
-                T_set = follow_measured_rotation(T_handle @ T_handle_grasp, kinematics.T_world_grasp(q),
-                                                 config.rotation_fraction)
-                q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
-                                        tolerance_rad=1e-2)
-                path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
-                if not converged or path_margin < config.min_joint_margin or abs(q[_ELBOW]) < min_elbow \
-                        or kinematics.lowest_point_world_m(q) < config.floor_clearance_m:
-                    ok = False
-                    break
-            if ok:
-                inside.append(h.label)
-                weight += h.weight
-                margin = min(margin, path_margin)
-            else:
-                outside.append(h.label)
-        good_standoff = standoff >= config.preferred_standoff_m - 1e-9
-        score = (round(weight, 6), good_standoff, margin)
-        if best is None or score > best[0]:
-            best = (score, T_world_base, tuple(inside), tuple(outside), margin, standoff)
-        if not outside and margin >= config.good_joint_margin and good_standoff:
-            break  # every path inside with room to spare: no other pose can do better on weight
+        enough = False
+        for option in options:
+            checked_pose = _check_pose(kinematics, ik, T_world_handle, hypotheses, ik_paths, option, config, opening)
+            if checked_pose is None:
+                continue
+            inside, outside, weight, margin, standoff = checked_pose
+            good_standoff = standoff >= config.preferred_standoff_m - 1e-9
+            # The most tilted grasp wins ties: it ends nearest the straight grasp's orientation, which the pads'
+            # drag turns the straight one away from (grasp_tilt). It loses to more weight inside, a preferred
+            # standoff, or a good margin that only a less tilted grasp has.
+            tilted = 0.0 if option is None else round(abs(option.angle_rad), 6)
+            score = (round(weight, 6), good_standoff, margin >= config.good_joint_margin, tilted, margin)
+            if best is None or score > best[0]:
+                best = (score, T_world_base, tuple(inside), tuple(outside), margin, standoff, option)
+            enough = not outside and margin >= config.good_joint_margin and good_standoff
+            if enough:
+                break  # every path inside with room to spare
+        if enough:
+            break  # ... and no other pose can do better on weight
     if best is None:
         raise InputError(f"no base pose reaches the grasp at ({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) "
                          f"m with its pre-grasp ({len(candidates)} poses on the floor screened, {checked} checked "
                          "by IK)")
-    _, T_world_base, inside, outside, margin, standoff = best
+    _, T_world_base, inside, outside, margin, standoff, chosen_tilt = best
     return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside, joint_margin=float(margin),
                          n_candidates=len(candidates), n_ik_candidates=checked, cpu_s=time.process_time() - cpu0,
-                         standoff_m=float(standoff))
+                         standoff_m=float(standoff), grasp_tilt=chosen_tilt)
+
+
+def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle: np.ndarray,
+                hypotheses: list[JointHypothesis], ik_paths: dict, tilt: GraspTilt | None,
+                config: BasePlacementConfig, opening: OpeningConfig) -> tuple | None:
+    """At one base pose, with the grasp straight (``tilt`` None) or tilted: the hypotheses inside and
+    outside, their weight, the joint margin and the pre-grasp standoff; None when the grasp is not
+    reached with its pre-grasp, touches the floor, or its approach sweeps through the face."""
+    lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
+    min_elbow = math.radians(config.min_elbow_bend_deg)
+    planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,
+                         dt_s=config.ik_dt_s, tilt_rad=0.0 if tilt is None else tilt.angle_rad)
+    if planned is None:
+        return None
+    T_grasp, q_pre, standoff = planned
+    q_grasp, _ = ik.solve(q_pre, T_grasp, dt_s=config.ik_dt_s, max_steps=400, tolerance_m=2e-4,
+                          tolerance_rad=2e-3)
+    margin = _joint_margin(np.stack([q_grasp, q_pre]), lower, upper)
+    if min(kinematics.lowest_point_world_m(q) for q in (q_pre, q_grasp)) < config.floor_clearance_m:
+        return None  # the arm would touch the floor at the grasp
+    if approach_sweep_clearance_m(kinematics, HOME_Q_RAD, q_pre, T_world_handle) < config.approach_clearance_m:
+        return None  # the approach from the home posture would sweep the arm through the part's face
+    inside, outside, weight = [], [], 0.0
+    T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
+    for h in hypotheses:
+        q, ok, path_margin = q_grasp, True, 1.0
+        for T_handle in ik_paths[h.label]:
+            # The gripper turns with the part by rotation_fraction (measured in the closed loop).
+            T_set = follow_measured_rotation(T_handle @ T_handle_grasp, kinematics.T_world_grasp(q),
+                                             config.rotation_fraction)
+            q, converged = ik.solve(q, T_set, dt_s=config.ik_dt_s, max_steps=300, tolerance_m=1e-3,
+                                    tolerance_rad=1e-2)
+            path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
+            if not converged or path_margin < config.min_joint_margin or abs(q[_ELBOW]) < min_elbow \
+                    or kinematics.lowest_point_world_m(q) < config.floor_clearance_m:
+                ok = False
+                break
+        if ok:
+            inside.append(h.label)
+            weight += h.weight
+            margin = min(margin, path_margin)
+        else:
+            outside.append(h.label)
+    return inside, outside, weight, margin, standoff
+
+
+def _screen(wrist: _WristReach, T_base_world: np.ndarray, T_world_handle: np.ndarray,
+            hypotheses: list[JointHypothesis], screen_paths: dict, tilt_rad: float,
+            config: BasePlacementConfig) -> tuple[float, float] | None:
+    """The quick screen's rank of one base pose for one grasp: the weight of the paths whose wrist stays
+    inside its reach, then the smallest reach margin; None when the grasp itself is out of reach."""
+    grasp_margin = wrist.margin(T_base_world @ grasp_candidates(T_world_handle, tilt_rad)[0])
+    if grasp_margin < config.reach_margin_m:
+        return None
+    weight, smallest = 0.0, grasp_margin
+    for h in hypotheses:
+        margins = [wrist.margin(T_base_world @ grasp_candidates(T, tilt_rad)[0]) for T in screen_paths[h.label]]
+        if min(margins) >= config.reach_margin_m:
+            weight += h.weight
+            smallest = min(smallest, min(margins))
+    return round(weight, 6), smallest
 
 
 def _spread_over_distances(screened: list, T_world_handle: np.ndarray) -> list:

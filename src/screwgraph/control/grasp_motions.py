@@ -2,7 +2,7 @@
 
 Grasp orientation: the TCP's z (approach) is ``-z`` of the handle (into the panel), its y (closing
 direction) is perpendicular to the bar (``+-y`` of the handle); :func:`grasp_candidates` gives both signs,
-the controller picks one. :class:`CartesianMove` (a straight TCP line) and :class:`JointMove` (a
+the controller picks one; both may be turned about the bar (:mod:`~screwgraph.control.grasp_tilt`). :class:`CartesianMove` (a straight TCP line) and :class:`JointMove` (a
 joint-space motion) share the smooth time law ``3 s^2 - 2 s^3``, whose peak speed is 1.5x its mean.
 :func:`plan_grasp` picks the grasp orientation and the pre-grasp standoff before the approach.
 """
@@ -16,13 +16,15 @@ from screwgraph.control.differential_ik import DifferentialIK, pose_error
 from screwgraph.control.opening_config import OpeningConfig
 
 
-def grasp_candidates(T_world_handle: np.ndarray) -> list[np.ndarray]:
-    """The two TCP poses that grasp the bar: z into the panel, y (closing) across the bar, x = y cross z."""
+def grasp_candidates(T_world_handle: np.ndarray, tilt_rad: float = 0.0) -> list[np.ndarray]:
+    """The two TCP poses that grasp the bar: z into the panel, y (closing) across the bar, x = y cross z;
+    with ``tilt_rad``, z and y turned by that angle about the handle's x (the bar, right-handed)."""
     T_world_handle = np.asarray(T_world_handle, dtype=float)
-    z = -T_world_handle[:3, 2]
+    R_tilt = gtsam.Rot3.AxisAngle(gtsam.Point3(*T_world_handle[:3, 0]), float(tilt_rad)).matrix()
+    z = -R_tilt @ T_world_handle[:3, 2]
     candidates = []
     for sign in (1.0, -1.0):
-        y = sign * T_world_handle[:3, 1]
+        y = sign * R_tilt @ T_world_handle[:3, 1]
         T = np.eye(4)
         T[:3, :3] = np.column_stack([np.cross(y, z), y, z])
         T[:3, 3] = T_world_handle[:3, 3]
@@ -129,7 +131,8 @@ def approach_sweep_clearance_m(kinematics, q_start: np.ndarray, q_pre: np.ndarra
 
 
 def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray, T_world_handle: np.ndarray,
-               config: OpeningConfig, dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray, float] | None:
+               config: OpeningConfig, dt_s: float = 0.01,
+               tilt_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The grasp pose, pre-grasp configuration and standoff to use, or None if no grasp is reachable.
 
     For each of the two grasp orientations, IK is solved for the grasp pose, then walked back along the
@@ -140,10 +143,11 @@ def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray,
     over one that comes nearer; then the one whose two configurations keep the joints farthest from their limits (ties: the
     smaller rotation from the current TCP orientation ``T_world_tcp``). ``dt_s`` is the
     IK's step (:meth:`~screwgraph.control.differential_ik.DifferentialIK.solve`): larger is faster, coarser.
+    ``tilt_rad`` turns both orientations about the bar (:mod:`~screwgraph.control.grasp_tilt`).
     """
     lower, upper = config.ik.lower_rad, config.ik.upper_rad
     best = None
-    for T_grasp in grasp_candidates(T_world_handle):
+    for T_grasp in grasp_candidates(T_world_handle, tilt_rad):
         q_grasp, ok = ik.solve(q_start, T_grasp, dt_s=dt_s, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
         if not ok:
             continue
@@ -167,15 +171,16 @@ class GraspSequence:
     :func:`plan_grasp`, ``insert`` a straight TCP line onto the bar (:class:`CartesianMove`, IK every
     cycle), ``close_gripper`` the squeeze (a gripper that closes on nothing or jams fails the grasp).
     :attr:`T_grasp` is None (and the sequence must not be stepped) when no grasp is reachable.
+    ``tilt_rad`` turns the grasp about the bar (:func:`plan_grasp`).
     """
 
     def __init__(self, robot, kinematics, ik: DifferentialIK, T_world_handle: np.ndarray, config: OpeningConfig,
-                 q_start: np.ndarray):
+                 q_start: np.ndarray, tilt_rad: float = 0.0):
         self.robot, self.kinematics, self.ik, self.config = robot, kinematics, ik, config
         self.phase, self._phase_t0 = "approach", robot.time_s()
         self.T_grasp = self.T_pregrasp = None
         self.pregrasp_distance_m = 0.0
-        plan = plan_grasp(ik, kinematics.T_world_grasp(q_start), q_start, T_world_handle, config)
+        plan = plan_grasp(ik, kinematics.T_world_grasp(q_start), q_start, T_world_handle, config, tilt_rad=tilt_rad)
         if plan is None:
             return
         self.T_grasp, q_pre, self.pregrasp_distance_m = plan

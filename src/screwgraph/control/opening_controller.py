@@ -37,6 +37,7 @@ import numpy as np
 from screwgraph.control.compliant_opening import CompliantOpening
 from screwgraph.control.differential_ik import DifferentialIK
 from screwgraph.control.grasp_motions import GraspSequence
+from screwgraph.control.grasp_tilt import GraspTilt
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.prior_source import PriorGuess
 from screwgraph.control.robot_kinematics import RobotKinematics
@@ -68,6 +69,8 @@ class OpeningController:
             if None).
         prior: the starting guess; its twist drives the opening until the estimator has an estimate.
         config: gains, speeds and limits.
+        grasp_tilt: the grasp turned about the bar, with the gripper opened only so wide
+            (:mod:`~screwgraph.control.grasp_tilt`; the base placement chooses it), or None: straight.
 
     Call :meth:`cycle` repeatedly (each call lets ``1 / control_rate_hz`` seconds pass on the robot) until
     :attr:`finished`; :attr:`phase`, :attr:`failure`, :attr:`events` and :attr:`history` tell what happened.
@@ -78,7 +81,7 @@ class OpeningController:
 
     def __init__(self, robot: RobotInterface, T_world_handle: np.ndarray, kinematics: RobotKinematics,
                  estimator: OnlineArticulationEstimator | None = None, prior: PriorGuess | None = None,
-                 config: OpeningConfig = OpeningConfig()):
+                 config: OpeningConfig = OpeningConfig(), grasp_tilt: GraspTilt | None = None):
         T_world_handle = np.asarray(T_world_handle, dtype=float)
         if T_world_handle.shape != (4, 4) or not np.all(np.isfinite(T_world_handle)):
             raise InputError(f"T_world_handle must be a finite 4x4 matrix, got shape {T_world_handle.shape}")
@@ -97,8 +100,13 @@ class OpeningController:
                                          TwistChoice.from_prior(prior, T_world_handle), config, self.events)
         self._phase_t0 = robot.time_s()
         robot.set_stiffness(np.asarray(config.approach_stiffness_nm_rad))
-        robot.set_gripper(False)
-        self._grasp = GraspSequence(robot, kinematics, self.ik, T_world_handle, config, self.q_cmd)
+        self.grasp_tilt = grasp_tilt
+        if grasp_tilt is None:
+            robot.set_gripper(False)
+        else:
+            robot.set_gripper(False, open_width_m=grasp_tilt.open_width_m)
+        self._grasp = GraspSequence(robot, kinematics, self.ik, T_world_handle, config, self.q_cmd,
+                                    tilt_rad=0.0 if grasp_tilt is None else grasp_tilt.angle_rad)
         self.pregrasp_distance_m = self._grasp.pregrasp_distance_m
         if self._grasp.T_grasp is None:
             self._fail("unreachable")

@@ -88,8 +88,9 @@ FLANGE_OFFSET_M = 0.045  # J7 to flange, Drake iiwa14 URDF
 GRIPPER_STROKE_M = 0.085
 GRIP_FORCE_N = 140.0
 _FINGER_BASE_M = 0.09  # flange to the root of the finger pads (housing length)
-_PAD_HALF = (0.011, 0.005, 0.0275)  # pad half-sizes x (width), y (thickness), z (length), m
-GRASP_OFFSET_M = _FINGER_BASE_M + _PAD_HALF[2]
+PAD_HALF_SIZE_M = (0.011, 0.005, 0.0275)  # pad half-sizes x (width), y (thickness), z (length), m
+HOUSING_HALF_SIZE_M = (0.03, 0.055, _FINGER_BASE_M / 2)  # the housing box between flange and pads, m
+GRASP_OFFSET_M = _FINGER_BASE_M + PAD_HALF_SIZE_M[2]  # flange to TCP: the pads' root plus half their length
 
 # name, offset from the parent joint along z (m), joint axis, mass (kg), COM (m), diag inertia (kg m^2),
 # capsule radius (m); the capsule runs from this joint to the next.
@@ -125,7 +126,7 @@ def _link_xml(index: int, inner: str) -> str:
 
 def _finger_xml(side: str, sign: int) -> str:
     """A sliding finger pad; its joint coordinate is the distance of its inner face from the TCP plane."""
-    px, py, pz = _PAD_HALF
+    px, py, pz = PAD_HALF_SIZE_M
     return f"""
 <body name="finger_{side}" pos="0 0 {_FINGER_BASE_M}">
   <inertial mass="0.1" pos="0 {sign * py} {pz}" diaginertia="3e-5 3e-5 1e-5"/>
@@ -142,7 +143,7 @@ def _gripper_xml() -> str:
 <site name="{FLANGE_SITE}" pos="0 0 {FLANGE_OFFSET_M}" size="0.005" rgba="0 0 1 1" group="4"/>
 <body name="gripper" pos="0 0 {FLANGE_OFFSET_M}">
   <inertial mass="0.7" pos="0 0 0.045" diaginertia="0.0012 0.0010 0.0006"/>
-  <geom name="gripper_housing" type="box" size="0.03 0.055 {_FINGER_BASE_M / 2}" pos="0 0 {_FINGER_BASE_M / 2}"
+  <geom name="gripper_housing" type="box" size="{" ".join(str(v) for v in HOUSING_HALF_SIZE_M)}" pos="0 0 {_FINGER_BASE_M / 2}"
         rgba="0.2 0.2 0.2 1" {_ROBOT_GEOM}/>
   {_finger_xml("left", 1)}
   {_finger_xml("right", -1)}

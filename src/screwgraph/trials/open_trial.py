@@ -126,18 +126,19 @@ def run_trial(config: TrialConfig = TrialConfig(),
         if config.prior != "network":
             guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
                                edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
-        base_record = None
-        if config.base == "mobile":  # choose where to stand from the grasp and the guess, and stand there
+        base_record, tilt = None, None
+        if config.base == "mobile":  # choose where to stand (and how to grasp) from the grasp and the guess
             from screwgraph.trials.base_step import stand_where_it_reaches
 
-            world, base_record = stand_where_it_reaches(world, T_world_handle, guess, config)
+            world, base_record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config,
+                                                              bar=grasp if config.grasp_source == "view" else None)
             if on_frame is not None:
                 on_frame(world, world.robot.time_s() - t_trial0)
         estimator = OnlineArticulationEstimator(
             OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
                          max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
-                                       estimator, guess, config.controller)
+                                       estimator, guess, config.controller, grasp_tilt=tilt)
         scorer = TrialScorer(world, front, config)
         t_start, cycles = world.robot.time_s(), 0
         while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:

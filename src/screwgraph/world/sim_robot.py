@@ -153,9 +153,19 @@ class SimRobot:
         self._stiffness = k
         self._two_zeta_sqrt_k = 2.0 * self._damping_ratio * np.sqrt(k)
 
-    def set_gripper(self, closed: bool) -> None:
-        """Close the gripper (squeeze with the full grip force) or open it to the full stroke."""
-        self.data.ctrl[self._gripper_act] = 0.0 if closed else GRIPPER_STROKE_M
+    def set_gripper(self, closed: bool, open_width_m: float | None = None) -> None:
+        """Close the gripper (squeeze with the full grip force) or open it: to the full stroke, or to
+        ``open_width_m`` (m, in (0, stroke])."""
+        if open_width_m is not None:
+            try:
+                width = float(open_width_m)
+            except (TypeError, ValueError):
+                width = float("nan")
+            if not (0.0 < width <= GRIPPER_STROKE_M):
+                raise InputError(f"open_width_m must be in (0, {GRIPPER_STROKE_M}] m (the stroke), got {open_width_m!r}")
+        else:
+            width = GRIPPER_STROKE_M
+        self.data.ctrl[self._gripper_act] = 0.0 if closed else width
 
     def gripper_width_m(self) -> float:
         """Distance between the inner faces of the finger pads, m."""

@@ -1,0 +1,149 @@
+"""The grasp turned about the bar towards the opening, for a hinge that runs along the bar (a flap's).
+
+Usage::
+
+    tilts = grasp_tilts(T_world_handle, xi_prior_world, JointType.REVOLUTE, target_rad=1.05,
+                        bar_width_m=0.02, bar_depth_m=0.045)   # the largest first; () when none applies
+    for tilt in tilts:
+        candidates = grasp_candidates(T_world_handle, tilt.angle_rad)
+        robot.set_gripper(False, open_width_m=tilt.open_width_m)
+
+The straight grasp (:func:`~screwgraph.control.grasp_motions.grasp_candidates` with no tilt) approaches
+along the face's normal. When the hinge runs along the bar, the part turns about the bar as it opens, and
+the pads' friction drags the grasp along (about 70 %, measured: ``BasePlacementConfig.rotation_fraction``):
+a bottom flap's face ends looking at the floor, and the gripper ends pointing up at the handle from below,
+its wrist under the lowered handle. With the handle low (a bottom flap's below 0.5 m), the wrist then
+reaches the floor and the path leaves the workspace before the target (campaign seed 7: 0 of 18 such
+flaps opened, all ``unreachable`` at 48-59 deg of about 60). Turned in advance *against* the opening by
+``fraction * target`` about the bar (each of ``fractions``), the grasp starts from above a bottom flap (from below a top flap)
+and ends near the straight grasp's orientation, the wrist behind the handle rather than under it.
+
+The fingers, turned against the face, come nearer to it: :func:`pad_reach_m` is how far the pads' and
+housing's corners reach past the bar's centre towards the face. The gripper is then opened only so wide
+that they stay ``face_margin_m`` in front of the face (:func:`open_width_for_tilt`), and the tilt is given
+up where that leaves less than ``bar_clearance_m`` on either side of the bar. The bar's width and its
+depth in front of the face come from the view (:class:`~screwgraph.perception.handle_grasp.HandleGrasp`).
+
+Whether the tilt is used is decided by the base placement
+(:func:`~screwgraph.control.base_placement.choose_base_pose`), which checks both grasps along the
+predicted paths and takes the most tilted one unless a less tilted or the straight one keeps more of
+them inside (a low handle may leave no room for the pre-grasp above it at the full tilt). Doors, whose
+hinge is vertical, keep the straight grasp (see ``max_hinge_elevation_deg``), and so does a vertical bar
+on a flap (the hinge across the bar): turned about the closing axis, the fingers would cross the bar
+diagonally and the housing meet it (a replay of campaign seed 5, #75). A fixed base keeps the straight
+grasp too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from screwgraph.errors import InputError
+from screwgraph.robots.iiwa14 import GRIPPER_STROKE_M, HOUSING_HALF_SIZE_M, PAD_HALF_SIZE_M
+from screwgraph.screw import JointType
+
+
+@dataclass(frozen=True)
+class GraspTiltConfig:
+    """When the grasp is tilted, and by how much. Angles in degrees, lengths in metres."""
+
+    #: The tilts offered, as fractions of the target opening, largest first. Measured (docs/campaign.md,
+    #: fourth round): 40 deg on a 60 deg target opened seed 7's four low horizontal-bar bottom flaps
+    #: (63-68 deg); 65 deg left no grasp reachable. The pads drag the grasp along by about 2/3.
+    fractions: tuple[float, ...] = (2.0 / 3.0, 1.0 / 3.0)
+    max_tilt_deg: float = 45.0
+    #: The prior's hinge must be within this angle of the bar (the network's axis is off by up to 20-25 deg
+    #: on campaign flaps: seed 7, #92, 23 deg) ...
+    max_axis_angle_deg: float = 35.0
+    #: ... and within this angle of the horizontal: a flap's, not a door's. Doors opened 70 of 70 on
+    #: seed 7 with the straight grasp, and the tilt was not measured on them.
+    max_hinge_elevation_deg: float = 45.0
+    #: The pads' and housing's corners stay this far in front of the face at the grasp (the replays of the
+    #: fourth round opened the gripper 4.5 cm at 40 deg: 3 mm from the face).
+    face_margin_m: float = 0.003
+    #: The open fingers leave at least this much room on either side of the bar: the arm tracks its set
+    #: point to about 1 cm.
+    bar_clearance_m: float = 0.01
+
+    def __post_init__(self):
+        if not self.fractions or not all(math.isfinite(f) and f > 0.0 for f in self.fractions):
+            raise InputError(f"GraspTiltConfig.fractions must be numbers > 0, got {self.fractions!r}")
+        for name in ("max_tilt_deg", "max_axis_angle_deg", "max_hinge_elevation_deg",
+                     "face_margin_m", "bar_clearance_m"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise InputError(f"GraspTiltConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.max_tilt_deg >= 90.0:
+            raise InputError(f"GraspTiltConfig.max_tilt_deg must be below 90, got {self.max_tilt_deg!r}")
+
+
+@dataclass(frozen=True)
+class GraspTilt:
+    """A grasp turned by ``angle_rad`` about the handle's x (the bar), with the gripper opened ``open_width_m``."""
+
+    angle_rad: float
+    open_width_m: float
+
+    def summary(self) -> str:
+        return f"grasp tilted {math.degrees(self.angle_rad):+.0f} deg about the bar, gripper opened {100 * self.open_width_m:.1f} cm"
+
+
+def pad_reach_m(tilt_rad: float, open_width_m: float) -> float:
+    """How far the pads' and the housing's corners reach past the TCP towards the face, with the approach
+    turned ``tilt_rad`` about the bar from the face's normal and the fingers ``open_width_m`` apart."""
+    c, s = math.cos(abs(tilt_rad)), math.sin(abs(tilt_rad))
+    pad_length, pad_thickness = PAD_HALF_SIZE_M[2], 2.0 * PAD_HALF_SIZE_M[1]
+    pads = pad_length * c + (open_width_m / 2.0 + pad_thickness) * s  # the outer tip on the side turned in
+    housing = -pad_length * c + HOUSING_HALF_SIZE_M[1] * s  # its corner at the pads' root
+    return max(pads, housing)
+
+
+def open_width_for_tilt(tilt_rad: float, bar_depth_m: float, face_margin_m: float = 0.003) -> float:
+    """The widest opening (at most the stroke) whose pads stay ``face_margin_m`` in front of a face
+    ``bar_depth_m`` behind the bar's centre at the tilt; negative when none does."""
+    room = bar_depth_m - face_margin_m
+    c, s = math.cos(abs(tilt_rad)), math.sin(abs(tilt_rad))
+    if s < 1e-9:
+        return GRIPPER_STROKE_M if PAD_HALF_SIZE_M[2] <= room else -1.0
+    width = 2.0 * ((room - PAD_HALF_SIZE_M[2] * c) / s - 2.0 * PAD_HALF_SIZE_M[1])
+    if pad_reach_m(tilt_rad, 0.0) > room:  # the housing's corner alone is too near
+        return -1.0
+    return min(width, GRIPPER_STROKE_M)
+
+
+def grasp_tilts(T_world_handle: np.ndarray, twist_world, joint_type: JointType | None, target_rad: float,
+                bar_width_m: float | None, bar_depth_m: float | None,
+                config: GraspTiltConfig = GraspTiltConfig()) -> tuple[GraspTilt, ...]:
+    """The grasps turned against the opening of a revolute guess ``twist_world`` (normalised, signed so that
+    it opens) whose hinge runs along the bar and lies near the horizontal, one per ``config.fractions``,
+    the largest first; none for another joint, no bar geometry, or where no opening leaves room for the
+    bar at that tilt."""
+    if joint_type is not JointType.REVOLUTE or twist_world is None or bar_width_m is None or bar_depth_m is None:
+        return ()
+    if not (math.isfinite(bar_width_m) and math.isfinite(bar_depth_m) and bar_width_m > 0 and bar_depth_m > 0):
+        return ()
+    T = np.asarray(T_world_handle, dtype=float)
+    w = np.asarray(twist_world, dtype=float)[:3]
+    norm = float(np.linalg.norm(w))
+    if norm < 1e-9:
+        return ()
+    w = w / norm
+    along = float(w @ T[:3, 0])
+    if abs(along) < math.cos(math.radians(config.max_axis_angle_deg)):
+        return ()
+    if abs(w[2]) > math.sin(math.radians(config.max_hinge_elevation_deg)):
+        return ()
+    tilts = []
+    for angle in sorted({min(f * abs(float(target_rad)), math.radians(config.max_tilt_deg)) for f in config.fractions},
+                        reverse=True):
+        if angle < math.radians(1.0):
+            continue
+        width = open_width_for_tilt(angle, bar_depth_m, config.face_margin_m)
+        if width < bar_width_m + 2.0 * config.bar_clearance_m:
+            continue
+        # Against the opening: the opening turns the grasp by +angle about the hinge, sign(along) about x.
+        tilts.append(GraspTilt(angle_rad=-math.copysign(angle, along), open_width_m=float(width)))
+    return tuple(tilts)

@@ -1,0 +1,165 @@
+"""The grasp turned about the bar towards a flap's opening: its geometry against the gripper's model, when
+it applies, the gripper's open width, and the base placement that chooses it."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import mujoco
+import numpy as np
+import pytest
+
+from screwgraph.control.grasp_motions import grasp_candidates
+from screwgraph.control.grasp_tilt import GraspTiltConfig, grasp_tilts, open_width_for_tilt, pad_reach_m
+from screwgraph.errors import InputError
+from screwgraph.robots.iiwa14 import FINGER_JOINT_NAMES, GRASP_SITE, GRIPPER_STROKE_M, iiwa_xml
+from screwgraph.screw import JointType, point_velocity, twist_from_joint
+
+
+def _horizontal_bar(position, facing=(-1.0, 0.0, 0.0)) -> np.ndarray:
+    """A horizontal bar (x along the face, level) at ``position`` on a part facing ``facing`` (z)."""
+    z = np.asarray(facing, dtype=float) / np.linalg.norm(facing)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = position
+    return T
+
+
+def _opening(xi: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``xi`` signed so that it moves the handle out of the part."""
+    return xi if point_velocity(xi, T[:3, 3]) @ T[:3, 2] >= 0 else -xi
+
+
+def _bottom_flap(T: np.ndarray, hinge_below_m: float = 0.3) -> np.ndarray:
+    hinge = T[:3, 3] - 0.05 * T[:3, 2] - np.array([0.0, 0.0, hinge_below_m])
+    return _opening(twist_from_joint(JointType.REVOLUTE, T[:3, 0], hinge), T)
+
+
+def _gripper_corners_in_tcp(open_width_m: float) -> np.ndarray:
+    """The corners of the gripper's housing and pads (the MJCF's own boxes) in the TCP frame, fingers open."""
+    model = mujoco.MjModel.from_xml_string(iiwa_xml())
+    data = mujoco.MjData(model)
+    for name in FINGER_JOINT_NAMES:
+        data.qpos[model.jnt_qposadr[model.joint(name).id]] = open_width_m / 2
+    mujoco.mj_kinematics(model, data)
+    site = model.site(GRASP_SITE).id
+    R_site, p_site = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
+    corners = []
+    for name in ("gripper_housing", "pad_left", "pad_right"):
+        g = model.geom(name).id
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+        local = signs * model.geom_size[g]
+        world = data.geom_xpos[g] + local @ data.geom_xmat[g].reshape(3, 3).T
+        corners.append((world - p_site) @ R_site)
+    return np.vstack(corners)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 20.0, 40.0, 45.0])
+def test_the_pad_reach_is_the_gripper_models_nearest_corner_to_the_face(tilt_deg):
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    for width in (0.02, 0.045, GRIPPER_STROKE_M):
+        corners = _gripper_corners_in_tcp(width)
+        for T_grasp in grasp_candidates(T, math.radians(tilt_deg)):
+            # How far each corner lies past the bar's centre towards the face (along -z of the handle).
+            advance = (corners @ T_grasp[:3, :3].T) @ -T[:3, 2]
+            assert pad_reach_m(math.radians(tilt_deg), width) == pytest.approx(advance.max(), abs=1e-9)
+
+
+def test_the_open_width_for_a_tilt_puts_the_pads_the_margin_in_front_of_the_face():
+    for tilt_deg in (10.0, 30.0, 40.0, 45.0, 60.0):
+        tilt = math.radians(tilt_deg)
+        width = open_width_for_tilt(tilt, bar_depth_m=0.045, face_margin_m=0.003)
+        if width < GRIPPER_STROKE_M:
+            assert pad_reach_m(tilt, width) == pytest.approx(0.042)  # exactly the margin ...
+        assert pad_reach_m(tilt, width) <= 0.042 + 1e-12  # ... never nearer
+    # Straight, the fingers open fully; a face nearer than the pads' half length leaves no room at all.
+    assert open_width_for_tilt(0.0, 0.045) == GRIPPER_STROKE_M
+    assert open_width_for_tilt(0.0, 0.02) < 0 and open_width_for_tilt(math.radians(40), 0.015) < 0
+
+
+def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from_below():
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    tilts = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)
+    assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(40.0), math.radians(20.0)])
+    tilt = tilts[0]
+    approach = grasp_candidates(T, tilt.angle_rad)[0][:3, 2]
+    assert approach[2] == pytest.approx(-math.sin(math.radians(40.0)))  # pointing down: from above
+    assert approach[0] == pytest.approx(math.cos(math.radians(40.0)))  # ... and into the part (+x)
+    assert tilt.open_width_m == pytest.approx(open_width_for_tilt(math.radians(40.0), 0.046))
+    assert 0.018 + 2 * 0.01 <= tilt.open_width_m < GRIPPER_STROKE_M
+    # Against the opening, which turns a bottom flap's face to the floor and the dragged grasp up at the handle.
+    R_open = gtsam.Rot3.Expmap(_bottom_flap(T)[:3] * math.radians(30.0)).matrix()
+    assert (R_open @ grasp_candidates(T)[0][:3, :3])[2, 2] > 0.4  # the straight grasp, turned with it: up
+    hinge_top = T[:3, 3] - 0.05 * T[:3, 2] + np.array([0.0, 0.0, 0.3])
+    top = grasp_tilts(T, _opening(twist_from_joint(JointType.REVOLUTE, T[:3, 0], hinge_top), T),
+                      JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)[0]
+    assert grasp_candidates(T, top.angle_rad)[0][2, 2] == pytest.approx(math.sin(math.radians(40)))
+    # A small target turns it by two thirds and one third of the target; a large one by 45 deg at most.
+    small = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(30.0), 0.018, 0.046)
+    assert [abs(t.angle_rad) for t in small] == pytest.approx([math.radians(20.0), math.radians(10.0)])
+    large = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(180.0), 0.018, 0.046)
+    assert [abs(t.angle_rad) for t in large] == pytest.approx([math.radians(45.0)])  # 120 and 60 deg, capped
+
+
+def test_no_tilt_for_doors_drawers_a_hinge_across_the_bar_or_an_unseen_bar():
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    flap = _bottom_flap(T)
+    target = math.radians(60.0)
+    door = _opening(twist_from_joint(JointType.REVOLUTE, [0, 0, 1], T[:3, 3] + [0.05, 0.35, 0.0]), T)
+    vertical_bar = T.copy()
+    vertical_bar[:3, :2] = np.column_stack([T[:3, 1], -T[:3, 0]])  # the same face, the bar turned upright
+    assert grasp_tilts(T, door, JointType.REVOLUTE, target, 0.018, 0.046) == ()  # a vertical hinge
+    assert grasp_tilts(vertical_bar, flap, JointType.REVOLUTE, target, 0.018, 0.046) == ()  # hinge across the bar
+    drawer = np.concatenate([np.zeros(3), T[:3, 2]])
+    assert grasp_tilts(T, drawer, JointType.PRISMATIC, target, 0.018, 0.046) == ()
+    assert grasp_tilts(T, flap, None, target, 0.018, 0.046) == ()
+    assert grasp_tilts(T, flap, JointType.REVOLUTE, target, None, None) == ()  # no bar seen (a site's grasp)
+    # A thick bar on a shallow standoff leaves no room for the fingers beside it at that tilt.
+    assert grasp_tilts(T, flap, JointType.REVOLUTE, target, 0.04, 0.04) == ()
+
+
+@pytest.mark.parametrize("field, value", [("fractions", (-0.1,)), ("fractions", ()), ("max_tilt_deg", 90.0), ("face_margin_m", float("nan"))])
+def test_bad_tilt_settings_are_refused(field, value):
+    with pytest.raises(InputError, match=f"GraspTiltConfig.{field} must be"):
+        GraspTiltConfig(**{field: value})
+
+
+def test_a_sim_robot_opens_its_gripper_to_the_width_asked_and_refuses_a_width_outside_its_stroke():
+    from screwgraph.world.sim_world import SimWorld
+
+    world = SimWorld()
+    try:
+        robot = world.robot
+        robot.set_gripper(False, open_width_m=0.045)
+        for _ in range(100):
+            robot.step(0.01)
+        assert robot.gripper_width_m() == pytest.approx(0.045, abs=1e-3)
+        robot.set_gripper(False)
+        for _ in range(100):
+            robot.step(0.01)
+        assert robot.gripper_width_m() == pytest.approx(GRIPPER_STROKE_M, abs=1e-3)
+        for bad in (0.0, -0.01, 0.2, float("nan"), "wide"):
+            with pytest.raises(InputError, match=r"open_width_m must be in \(0, 0.085\] m"):
+                robot.set_gripper(False, open_width_m=bad)
+    finally:
+        world.close()
+
+
+@pytest.mark.slow
+def test_a_low_bottom_flap_opens_from_the_mobile_base_with_the_grasp_tilted():
+    """Campaign seed 7, #201: a bottom flap's horizontal bar 0.41 m up. With the straight grasp the wrist
+    followed the handle down to the floor and the trial ended `unreachable` at 59 of 60 deg; tilted 40 deg
+    against the opening, the gripper 4.9 cm open, it opens to the target."""
+    from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
+
+    spec = campaign_trial(7, 201)
+    assert spec["kind"] == "bottom" and not spec["handle_vertical"]
+    record = run_campaign_trial(spec)
+    assert record["front_kind"] == "bottom" and record["handle_position_world_m"][2] < 0.45
+    assert record["base"]["grasp_tilt_deg"] == pytest.approx(40.0, abs=0.5)
+    assert 0.04 < record["base"]["open_width_m"] < GRIPPER_STROKE_M
+    assert record["success"], record["failure"]
+    assert record["limit_violations"] == 0 and record["velocity_violations"] == 0
