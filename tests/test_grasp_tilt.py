@@ -1,5 +1,5 @@
-"""The grasp turned about the bar towards a flap's opening: its geometry against the gripper's model, when
-it applies, the gripper's open width, and the base placement that chooses it."""
+"""The grasp turned against a flap's opening: its geometry against the gripper's model, when it applies,
+the gripper's open width, and a low bottom flap opened with it."""
 
 from __future__ import annotations
 
@@ -11,7 +11,16 @@ import numpy as np
 import pytest
 
 from screwgraph.control.grasp_motions import grasp_candidates
-from screwgraph.control.grasp_tilt import GraspTiltConfig, grasp_tilts, open_width_for_tilt, pad_reach_m
+from screwgraph.control.grasp_tilt import (
+    ACROSS,
+    BAR,
+    GraspTilt,
+    GraspTiltConfig,
+    grasp_tilts,
+    max_tilt_across_rad,
+    open_width_for_tilt,
+    pad_reach_m,
+)
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import FINGER_JOINT_NAMES, GRASP_SITE, GRIPPER_STROKE_M, iiwa_xml
 from screwgraph.screw import JointType, point_velocity, twist_from_joint
@@ -57,15 +66,32 @@ def _gripper_corners_in_tcp(open_width_m: float) -> np.ndarray:
     return np.vstack(corners)
 
 
-@pytest.mark.parametrize("tilt_deg", [0.0, 20.0, 40.0, 45.0])
-def test_the_pad_reach_is_the_gripper_models_nearest_corner_to_the_face(tilt_deg):
+@pytest.mark.parametrize("axis", [BAR, ACROSS])
+@pytest.mark.parametrize("tilt_deg", [0.0, 20.0, 40.0, -45.0])
+def test_the_pad_reach_is_the_gripper_models_nearest_corner_to_the_face(tilt_deg, axis):
     T = _horizontal_bar((2.0, 0.0, 0.4))
     for width in (0.02, 0.045, GRIPPER_STROKE_M):
         corners = _gripper_corners_in_tcp(width)
-        for T_grasp in grasp_candidates(T, math.radians(tilt_deg)):
+        for T_grasp in grasp_candidates(T, GraspTilt(math.radians(tilt_deg), width, axis)):
             # How far each corner lies past the bar's centre towards the face (along -z of the handle).
             advance = (corners @ T_grasp[:3, :3].T) @ -T[:3, 2]
-            assert pad_reach_m(math.radians(tilt_deg), width) == pytest.approx(advance.max(), abs=1e-9)
+            assert pad_reach_m(math.radians(tilt_deg), width, axis) == pytest.approx(advance.max(), abs=1e-9)
+
+
+def test_a_bar_across_the_tilted_fingers_passes_the_clearance_beside_the_housing():
+    tilt = max_tilt_across_rad(0.02, 0.005)
+    assert math.degrees(tilt) == pytest.approx(20.9, abs=0.1)
+    assert max_tilt_across_rad(0.05, 0.005) < 0  # a bar too thick to pass at all
+    corners = _gripper_corners_in_tcp(GRIPPER_STROKE_M)
+    housing = corners[:8]  # the housing's box comes first
+    T = _horizontal_bar((0.0, 0.0, 0.0))
+    T_grasp = grasp_candidates(T, GraspTilt(tilt, GRIPPER_STROKE_M, ACROSS))[0]
+    # The bar (the handle's x through the TCP) in the TCP frame; its distance from the housing's box.
+    bar = T_grasp[:3, :3].T @ T[:3, 0]
+    points = np.linspace(-0.1, 0.1, 2001)[:, None] * bar
+    low, high = housing.min(axis=0), housing.max(axis=0)
+    gap = np.linalg.norm(np.maximum(np.maximum(low - points, points - high), 0.0), axis=1).min()
+    assert gap == pytest.approx(0.01 + 0.005, abs=1e-4)  # the bar's radius plus the clearance, at the corner
 
 
 def test_the_open_width_for_a_tilt_puts_the_pads_the_margin_in_front_of_the_face():
@@ -85,7 +111,8 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from
     tilts = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)
     assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(40.0), math.radians(20.0)])
     tilt = tilts[0]
-    approach = grasp_candidates(T, tilt.angle_rad)[0][:3, 2]
+    assert tilt.axis == BAR
+    approach = grasp_candidates(T, tilt)[0][:3, 2]
     assert approach[2] == pytest.approx(-math.sin(math.radians(40.0)))  # pointing down: from above
     assert approach[0] == pytest.approx(math.cos(math.radians(40.0)))  # ... and into the part (+x)
     assert tilt.open_width_m == pytest.approx(open_width_for_tilt(math.radians(40.0), 0.046))
@@ -96,7 +123,7 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from
     hinge_top = T[:3, 3] - 0.05 * T[:3, 2] + np.array([0.0, 0.0, 0.3])
     top = grasp_tilts(T, _opening(twist_from_joint(JointType.REVOLUTE, T[:3, 0], hinge_top), T),
                       JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)[0]
-    assert grasp_candidates(T, top.angle_rad)[0][2, 2] == pytest.approx(math.sin(math.radians(40)))
+    assert grasp_candidates(T, top)[0][2, 2] == pytest.approx(math.sin(math.radians(40)))
     # A small target turns it by two thirds and one third of the target; a large one by 45 deg at most.
     small = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(30.0), 0.018, 0.046)
     assert [abs(t.angle_rad) for t in small] == pytest.approx([math.radians(20.0), math.radians(10.0)])
@@ -104,15 +131,29 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from
     assert [abs(t.angle_rad) for t in large] == pytest.approx([math.radians(45.0)])  # 120 and 60 deg, capped
 
 
-def test_no_tilt_for_doors_drawers_a_hinge_across_the_bar_or_an_unseen_bar():
+def test_a_vertical_bar_on_a_bottom_flap_is_turned_about_the_closing_axis_by_at_most_21_deg():
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    vertical_bar = T.copy()
+    vertical_bar[:3, :2] = np.column_stack([T[:3, 1], -T[:3, 0]])  # the same face, the bar upright
+    tilts = grasp_tilts(vertical_bar, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.02, 0.046)
+    # Two thirds of 60 deg is capped at 20.9 deg; a third (20 deg) is within 2 deg of it and not offered.
+    assert [t.axis for t in tilts] == [ACROSS]
+    assert [abs(t.angle_rad) for t in tilts] == pytest.approx([max_tilt_across_rad(0.02, 0.005)])
+    assert all(t.open_width_m == GRIPPER_STROKE_M for t in tilts)
+    approach = grasp_candidates(vertical_bar, tilts[0])[0][:3, 2]
+    assert approach[2] < -0.3  # from above, as for a horizontal bar
+
+
+def test_no_tilt_for_doors_drawers_a_slanted_hinge_or_an_unseen_bar():
     T = _horizontal_bar((2.0, 0.0, 0.4))
     flap = _bottom_flap(T)
     target = math.radians(60.0)
     door = _opening(twist_from_joint(JointType.REVOLUTE, [0, 0, 1], T[:3, 3] + [0.05, 0.35, 0.0]), T)
-    vertical_bar = T.copy()
-    vertical_bar[:3, :2] = np.column_stack([T[:3, 1], -T[:3, 0]])  # the same face, the bar turned upright
+    slanted = T.copy()  # the bar turned 45 deg in the face: the hinge is along neither axis
+    c = math.sqrt(0.5)
+    slanted[:3, :2] = np.column_stack([c * (T[:3, 0] + T[:3, 1]), c * (T[:3, 1] - T[:3, 0])])
     assert grasp_tilts(T, door, JointType.REVOLUTE, target, 0.018, 0.046) == ()  # a vertical hinge
-    assert grasp_tilts(vertical_bar, flap, JointType.REVOLUTE, target, 0.018, 0.046) == ()  # hinge across the bar
+    assert grasp_tilts(slanted, flap, JointType.REVOLUTE, target, 0.018, 0.046) == ()
     drawer = np.concatenate([np.zeros(3), T[:3, 2]])
     assert grasp_tilts(T, drawer, JointType.PRISMATIC, target, 0.018, 0.046) == ()
     assert grasp_tilts(T, flap, None, target, 0.018, 0.046) == ()

@@ -133,7 +133,7 @@ class BasePlacement:
     n_ik_candidates: int
     cpu_s: float
     standoff_m: float = field(default=0.0)
-    grasp_tilt: GraspTilt | None = None  # the grasp turned about the bar, or None: straight
+    grasp_tilt: GraspTilt | None = None  # the grasp turned against a flap's opening, or None: straight
 
     @property
     def position_world_m(self) -> tuple[float, float, float]:
@@ -300,7 +300,7 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
 
     ``T_world_handle``: the grasp target (z out of the part). ``base_height_m``: the arm's base height
     above the floor, or the heights a lift can put it at (each is tried). Raises InputError when no
-    candidate reaches the grasp with its pre-grasp. ``tilts``: grasps turned about the bar
+    candidate reaches the grasp with its pre-grasp. ``tilts``: grasps turned against a flap's opening
     (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) checked before the straight one at each pose, the
     most tilted first; the most tilted is chosen unless another brings more weight inside, a preferred
     standoff, or a joint margin of ``good_joint_margin`` it lacks (:attr:`BasePlacement.grasp_tilt`).
@@ -320,7 +320,7 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     for T_world_base in candidates:
         T_base_world = np.linalg.inv(T_world_base)
         ranks = [_screen(wrist, T_base_world, T_world_handle, hypotheses, screen_paths,
-                         0.0 if option is None else option.angle_rad, config) for option in options]
+                         option, config) for option in options]
         ranks = [r for r in ranks if r is not None]
         if ranks:
             screened.append((max(ranks), T_world_base))
@@ -372,7 +372,7 @@ def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle:
     lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
     min_elbow = math.radians(config.min_elbow_bend_deg)
     planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,
-                         dt_s=config.ik_dt_s, tilt_rad=0.0 if tilt is None else tilt.angle_rad)
+                         dt_s=config.ik_dt_s, tilt=tilt)
     if planned is None:
         return None
     T_grasp, q_pre, standoff = planned
@@ -408,16 +408,16 @@ def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle:
 
 
 def _screen(wrist: _WristReach, T_base_world: np.ndarray, T_world_handle: np.ndarray,
-            hypotheses: list[JointHypothesis], screen_paths: dict, tilt_rad: float,
+            hypotheses: list[JointHypothesis], screen_paths: dict, tilt: GraspTilt | None,
             config: BasePlacementConfig) -> tuple[float, float] | None:
     """The quick screen's rank of one base pose for one grasp: the weight of the paths whose wrist stays
     inside its reach, then the smallest reach margin; None when the grasp itself is out of reach."""
-    grasp_margin = wrist.margin(T_base_world @ grasp_candidates(T_world_handle, tilt_rad)[0])
+    grasp_margin = wrist.margin(T_base_world @ grasp_candidates(T_world_handle, tilt)[0])
     if grasp_margin < config.reach_margin_m:
         return None
     weight, smallest = 0.0, grasp_margin
     for h in hypotheses:
-        margins = [wrist.margin(T_base_world @ grasp_candidates(T, tilt_rad)[0]) for T in screen_paths[h.label]]
+        margins = [wrist.margin(T_base_world @ grasp_candidates(T, tilt)[0]) for T in screen_paths[h.label]]
         if min(margins) >= config.reach_margin_m:
             weight += h.weight
             smallest = min(smallest, min(margins))

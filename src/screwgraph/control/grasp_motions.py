@@ -2,8 +2,9 @@
 
 Grasp orientation: the TCP's z (approach) is ``-z`` of the handle (into the panel), its y (closing
 direction) is perpendicular to the bar (``+-y`` of the handle); :func:`grasp_candidates` gives both signs,
-the controller picks one; both may be turned about the bar (:mod:`~screwgraph.control.grasp_tilt`). :class:`CartesianMove` (a straight TCP line) and :class:`JointMove` (a
-joint-space motion) share the smooth time law ``3 s^2 - 2 s^3``, whose peak speed is 1.5x its mean.
+the controller picks one; both may be turned against a flap's opening (:mod:`~screwgraph.control.grasp_tilt`).
+:class:`CartesianMove` (a straight TCP line) and :class:`JointMove` (a joint-space motion) share the
+smooth time law ``3 s^2 - 2 s^3``, whose peak speed is 1.5x its mean.
 :func:`plan_grasp` picks the grasp orientation and the pre-grasp standoff before the approach.
 """
 
@@ -13,14 +14,15 @@ import gtsam
 import numpy as np
 
 from screwgraph.control.differential_ik import DifferentialIK, pose_error
+from screwgraph.control.grasp_tilt import GraspTilt
 from screwgraph.control.opening_config import OpeningConfig
 
 
-def grasp_candidates(T_world_handle: np.ndarray, tilt_rad: float = 0.0) -> list[np.ndarray]:
+def grasp_candidates(T_world_handle: np.ndarray, tilt: GraspTilt | None = None) -> list[np.ndarray]:
     """The two TCP poses that grasp the bar: z into the panel, y (closing) across the bar, x = y cross z;
-    with ``tilt_rad``, z and y turned by that angle about the handle's x (the bar, right-handed)."""
+    with ``tilt``, both turned about the handle's x (the bar) or y (:meth:`GraspTilt.rotation_world`)."""
     T_world_handle = np.asarray(T_world_handle, dtype=float)
-    R_tilt = gtsam.Rot3.AxisAngle(gtsam.Point3(*T_world_handle[:3, 0]), float(tilt_rad)).matrix()
+    R_tilt = np.eye(3) if tilt is None else tilt.rotation_world(T_world_handle)
     z = -R_tilt @ T_world_handle[:3, 2]
     candidates = []
     for sign in (1.0, -1.0):
@@ -132,7 +134,7 @@ def approach_sweep_clearance_m(kinematics, q_start: np.ndarray, q_pre: np.ndarra
 
 def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray, T_world_handle: np.ndarray,
                config: OpeningConfig, dt_s: float = 0.01,
-               tilt_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray, float] | None:
+               tilt: GraspTilt | None = None) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The grasp pose, pre-grasp configuration and standoff to use, or None if no grasp is reachable.
 
     For each of the two grasp orientations, IK is solved for the grasp pose, then walked back along the
@@ -143,11 +145,11 @@ def plan_grasp(ik: DifferentialIK, T_world_tcp: np.ndarray, q_start: np.ndarray,
     over one that comes nearer; then the one whose two configurations keep the joints farthest from their limits (ties: the
     smaller rotation from the current TCP orientation ``T_world_tcp``). ``dt_s`` is the
     IK's step (:meth:`~screwgraph.control.differential_ik.DifferentialIK.solve`): larger is faster, coarser.
-    ``tilt_rad`` turns both orientations about the bar (:mod:`~screwgraph.control.grasp_tilt`).
+    ``tilt`` turns both orientations (:mod:`~screwgraph.control.grasp_tilt`).
     """
     lower, upper = config.ik.lower_rad, config.ik.upper_rad
     best = None
-    for T_grasp in grasp_candidates(T_world_handle, tilt_rad):
+    for T_grasp in grasp_candidates(T_world_handle, tilt):
         q_grasp, ok = ik.solve(q_start, T_grasp, dt_s=dt_s, max_steps=800, tolerance_m=2e-4, tolerance_rad=2e-3)
         if not ok:
             continue
@@ -171,16 +173,16 @@ class GraspSequence:
     :func:`plan_grasp`, ``insert`` a straight TCP line onto the bar (:class:`CartesianMove`, IK every
     cycle), ``close_gripper`` the squeeze (a gripper that closes on nothing or jams fails the grasp).
     :attr:`T_grasp` is None (and the sequence must not be stepped) when no grasp is reachable.
-    ``tilt_rad`` turns the grasp about the bar (:func:`plan_grasp`).
+    ``tilt`` turns the grasp (:func:`plan_grasp`).
     """
 
     def __init__(self, robot, kinematics, ik: DifferentialIK, T_world_handle: np.ndarray, config: OpeningConfig,
-                 q_start: np.ndarray, tilt_rad: float = 0.0):
+                 q_start: np.ndarray, tilt: GraspTilt | None = None):
         self.robot, self.kinematics, self.ik, self.config = robot, kinematics, ik, config
         self.phase, self._phase_t0 = "approach", robot.time_s()
         self.T_grasp = self.T_pregrasp = None
         self.pregrasp_distance_m = 0.0
-        plan = plan_grasp(ik, kinematics.T_world_grasp(q_start), q_start, T_world_handle, config, tilt_rad=tilt_rad)
+        plan = plan_grasp(ik, kinematics.T_world_grasp(q_start), q_start, T_world_handle, config, tilt=tilt)
         if plan is None:
             return
         self.T_grasp, q_pre, self.pregrasp_distance_m = plan

@@ -69,7 +69,7 @@ class OpeningController:
             if None).
         prior: the starting guess; its twist drives the opening until the estimator has an estimate.
         config: gains, speeds and limits.
-        grasp_tilt: the grasp turned about the bar, with the gripper opened only so wide
+        grasp_tilt: the grasp turned against a flap's opening, with the gripper opened only so wide
             (:mod:`~screwgraph.control.grasp_tilt`; the base placement chooses it), or None: straight.
 
     Call :meth:`cycle` repeatedly (each call lets ``1 / control_rate_hz`` seconds pass on the robot) until
@@ -106,7 +106,7 @@ class OpeningController:
         else:
             robot.set_gripper(False, open_width_m=grasp_tilt.open_width_m)
         self._grasp = GraspSequence(robot, kinematics, self.ik, T_world_handle, config, self.q_cmd,
-                                    tilt_rad=0.0 if grasp_tilt is None else grasp_tilt.angle_rad)
+                                    tilt=grasp_tilt)
         self.pregrasp_distance_m = self._grasp.pregrasp_distance_m
         if self._grasp.T_grasp is None:
             self._fail("unreachable")
