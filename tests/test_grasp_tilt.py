@@ -106,7 +106,7 @@ def test_the_open_width_for_a_tilt_puts_the_pads_the_margin_in_front_of_the_face
     assert open_width_for_tilt(0.0, 0.02) < 0 and open_width_for_tilt(math.radians(40), 0.015) < 0
 
 
-def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from_below():
+def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_none_from_below():
     T = _horizontal_bar((2.0, 0.0, 0.4))
     tilts = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)
     assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(40.0), math.radians(20.0)])
@@ -121,8 +121,10 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_from
     R_open = gtsam.Rot3.Expmap(_bottom_flap(T)[:3] * math.radians(30.0)).matrix()
     assert (R_open @ grasp_candidates(T)[0][:3, :3])[2, 2] > 0.4  # the straight grasp, turned with it: up
     hinge_top = T[:3, 3] - 0.05 * T[:3, 2] + np.array([0.0, 0.0, 0.3])
-    top = grasp_tilts(T, _opening(twist_from_joint(JointType.REVOLUTE, T[:3, 0], hinge_top), T),
-                      JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)[0]
+    top_flap = _opening(twist_from_joint(JointType.REVOLUTE, T[:3, 0], hinge_top), T)
+    assert grasp_tilts(T, top_flap, JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046) == ()  # not from below
+    top = grasp_tilts(T, top_flap, JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046,
+                      GraspTiltConfig(from_above_only=False))[0]
     assert grasp_candidates(T, top)[0][2, 2] == pytest.approx(math.sin(math.radians(40)))
     # A small target turns it by two thirds and one third of the target; a large one by 45 deg at most.
     small = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(30.0), 0.018, 0.046)

@@ -15,8 +15,9 @@ at the floor, and the gripper ends pointing up at the handle from below, its wri
 handle. With the handle low (a bottom flap's below 0.5 m), the wrist then reaches the floor and the path
 leaves the workspace before the target (campaign seed 7: 0 of 18 such flaps opened, all ``unreachable``
 at 48-59 deg of about 60). Turned in advance *against* the opening by ``fraction * target`` (each of
-``fractions``), the grasp starts from above a bottom flap (from below a top flap) and ends near the
-straight grasp's orientation, the wrist behind the handle rather than under it.
+``fractions``), the grasp starts from above a bottom flap and ends near the straight grasp's orientation,
+the wrist behind the handle rather than under it. A top flap would be grasped from below: that is not
+offered (``from_above_only``: on campaign seed 8 it lost 4 top flaps that open with the straight grasp).
 
 The turn is about the handle's axis that the hinge runs along:
 
@@ -66,6 +67,10 @@ class GraspTiltConfig:
     #: ... and within this angle of the horizontal: a flap's, not a door's. Doors opened 70 of 70 on
     #: seed 7 with the straight grasp, and the tilt was not measured on them.
     max_hinge_elevation_deg: float = 45.0
+    #: Only tilts that bring the gripper from above (a bottom flap's). Measured on campaign seed 8: of the
+    #: 8 top flaps whose grasp was tilted from below, 4 opened; 6 of them, the 4 failures among them,
+    #: replayed with the straight grasp: all 6 opened.
+    from_above_only: bool = True
     #: The pads' and housing's corners stay this far in front of the face at the grasp (the replays of the
     #: fourth round opened the gripper 4.5 cm at 40 deg: 3 mm from the face).
     face_margin_m: float = 0.003
@@ -193,5 +198,8 @@ def grasp_tilts(T_world_handle: np.ndarray, twist_world, joint_type: JointType |
             width = GRIPPER_STROKE_M
         # Against the opening: the opening turns the grasp by +angle about the hinge, i.e. by sign(sense)
         # times it about the handle's axis.
-        tilts.append(GraspTilt(angle_rad=-math.copysign(angle, sense), open_width_m=float(width), axis=axis))
+        tilt = GraspTilt(angle_rad=-math.copysign(angle, sense), open_width_m=float(width), axis=axis)
+        if config.from_above_only and (tilt.rotation_world(T) @ -T[:3, 2])[2] >= -T[2, 2] - 1e-9:
+            continue  # it would come from below (a top flap's)
+        tilts.append(tilt)
     return tuple(tilts)
