@@ -195,14 +195,25 @@ def test_a_sim_robot_opens_its_gripper_to_the_width_asked_and_refuses_a_width_ou
 def test_a_low_bottom_flap_opens_from_the_mobile_base_with_the_grasp_tilted():
     """Campaign seed 7, #201: a bottom flap's horizontal bar 0.41 m up. With the straight grasp the wrist
     followed the handle down to the floor and the trial ended `unreachable` at 59 of 60 deg; tilted 40 deg
-    against the opening, the gripper 4.9 cm open, it opens to the target."""
+    against the opening (``tilt_flaps``), the gripper 4.9 cm open, it opens to the target."""
     from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
 
-    spec = campaign_trial(7, 201)
-    assert spec["kind"] == "bottom" and not spec["handle_vertical"]
+    spec = campaign_trial(7, 201, tilt_flaps=True)
+    assert spec["kind"] == "bottom" and not spec["handle_vertical"] and spec["tilt_flaps"]
+    assert "tilt_flaps" not in campaign_trial(7, 201)  # the campaigns run before the flag keep their specs
     record = run_campaign_trial(spec)
     assert record["front_kind"] == "bottom" and record["handle_position_world_m"][2] < 0.45
     assert record["base"]["grasp_tilt_deg"] == pytest.approx(40.0, abs=0.5)
     assert 0.04 < record["base"]["open_width_m"] < GRIPPER_STROKE_M
     assert record["success"], record["failure"]
     assert record["limit_violations"] == 0 and record["velocity_violations"] == 0
+
+
+def test_tilt_flaps_needs_the_mobile_base_and_is_a_bool(capsys):
+    from screwgraph.cli import main
+    from screwgraph.trials.trial_config import TrialConfig
+
+    assert main(["open", "--tilt-flaps"]) == 2
+    assert "--tilt-flaps needs --base mobile" in capsys.readouterr().err
+    with pytest.raises(InputError, match="TrialConfig.tilt_flaps must be True or False"):
+        TrialConfig(tilt_flaps="yes")

@@ -46,18 +46,19 @@ def read_records(out: Path) -> list[dict]:
     return records
 
 
-def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str, foreign: bool, out: Path) -> None:
+def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str, foreign: bool, out: Path,
+                         tilt_flaps: bool = False) -> None:
     """Every stored trial must be the trial this campaign would run at its index (same seed, prior, grasp,
     foreign objects on or off, the same packages installed)."""
     from screwgraph.experiments.campaign_trials import campaign_trial
 
     for r in records:
         spec = r.get("spec", {})
-        if spec != campaign_trial(seed, r["index"], prior, grasp, foreign):
+        if spec != campaign_trial(seed, r["index"], prior, grasp, foreign, tilt_flaps):
             raise InputError(f"{out / TRIALS_FILE} holds trials of another campaign (trial {r['index']}: seed "
                              f"{spec.get('seed')}, prior {spec.get('prior')!r}, grasp {spec.get('grasp')!r}, "
                              f"{spec.get('source')}); use another --out, or the same --seed, --prior, --grasp and "
-                             "--no-foreign, with the same object packages installed, to resume it")
+                             "--no-foreign (and --tilt-flaps or not), with the same object packages installed, to resume it")
 
 
 def _end_with_newline(path: Path) -> None:
@@ -155,11 +156,12 @@ def run_ray(specs: list[dict], address: str, folder: str, on_record: Callable[[d
 
 def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "network", grasp: str = "view",
                  workers: int | None = None, ray_address: str | None = None, foreign: bool = True,
-                 progress: bool = True, indices: Iterable[int] | None = None) -> dict:
+                 progress: bool = True, indices: Iterable[int] | None = None, tilt_flaps: bool = False) -> dict:
     """Run (or resume) a campaign into ``out``; returns its summary (also written with the report).
 
     ``indices``: run only these trials of the campaign (e.g. to run some again after a fix) instead of
-    ``range(trials)``.
+    ``range(trials)``. ``tilt_flaps``: every trial offers a flap's grasp turned from above
+    (``TrialConfig.tilt_flaps``).
     """
     from screwgraph.experiments.campaign_report import write_report
     from screwgraph.experiments.campaign_trials import campaign_trial
@@ -168,10 +170,10 @@ def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "netw
     out.mkdir(parents=True, exist_ok=True)
     _end_with_newline(out / TRIALS_FILE)
     records = read_records(out)
-    _check_same_campaign(records, seed, prior, grasp, foreign, out)
+    _check_same_campaign(records, seed, prior, grasp, foreign, out, tilt_flaps)
     done = {r["index"] for r in records}
     wanted = list(range(trials) if indices is None else indices)
-    specs = [campaign_trial(seed, i, prior, grasp, foreign) for i in wanted if i not in done]
+    specs = [campaign_trial(seed, i, prior, grasp, foreign, tilt_flaps) for i in wanted if i not in done]
     workers = workers or min(2, os.cpu_count() or 1)
     done_wanted = [r for r in records if r["index"] in set(wanted)]
     bar = ProgressBar(len(wanted), len(done_wanted), sum(bool(r.get("success")) for r in done_wanted)) \
@@ -225,6 +227,9 @@ def add_parser(sub) -> None:
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run the trials as Ray tasks on this cluster ('local': start Ray on this machine)")
     p.add_argument("--no-foreign", action="store_true", help="only procedural cabinets, no other projects' objects")
+    p.add_argument("--tilt-flaps", action="store_true",
+                   help="offer a flap's grasp turned from above against its opening (off by default; "
+                        "docs/campaign.md, fifth round)")
     p.add_argument("--report-only", action="store_true",
                    help="write the report of the trials already in --out (all of them; --trials is ignored)")
     p.add_argument("--out", default="results/campaign", help="folder for trials.jsonl, report.md and the plots")
@@ -247,7 +252,7 @@ def run_from_args(args) -> int:
                                 "trials": len(records), "runs": _runs(Path(args.out), {"new_trials": 0})})
     else:
         summary = run_campaign(args.trials, args.out, args.seed, args.prior, args.grasp, args.workers, args.ray,
-                               foreign=not args.no_foreign)
+                               foreign=not args.no_foreign, tilt_flaps=args.tilt_flaps)
     print(summary["headline"])
     print(f"wrote {Path(args.out) / 'report.md'}, outcomes.png, failures.png and summary.json")
     return 0

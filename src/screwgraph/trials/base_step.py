@@ -48,7 +48,8 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
         record.update(position_m=record["start_position_m"], yaw_deg=record["start_yaw_deg"], moved_m=0.0,
                       inside=[], outside=[h.label for h in hypotheses], joint_margin=None,
                       failure=error.reason, summary=f"base: stayed where it was: {error.reason}",
-                      grasp_tilt_deg=0.0, open_width_m=None)
+                      tilts_checked_deg=[float(np.degrees(t.angle_rad)) for t in tilts], grasp_tilt_deg=0.0,
+                      open_width_m=None)
         return world, record, None
     record.update(position_m=list(placement.position_world_m), yaw_deg=float(placement.yaw_deg),
                   moved_m=float(np.linalg.norm(np.array(placement.position_world_m) - start)),

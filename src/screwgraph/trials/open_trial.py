@@ -131,7 +131,8 @@ def run_trial(config: TrialConfig = TrialConfig(),
             from screwgraph.trials.base_step import stand_where_it_reaches
 
             world, base_record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config,
-                                                              bar=grasp if config.grasp_source == "view" else None)
+                                                              bar=grasp if config.grasp_source == "view"
+                                                              and config.tilt_flaps else None)
             if on_frame is not None:
                 on_frame(world, world.robot.time_s() - t_trial0)
         estimator = OnlineArticulationEstimator(

@@ -70,6 +70,11 @@ class TrialConfig:
             and the guess are known, the base pose is chosen so that the grasp and the predicted opening
             paths stay inside the workspace (:func:`~screwgraph.control.base_placement.choose_base_pose`),
             and the platform is put there (its drive is not simulated); it stays still while opening.
+        tilt_flaps: with ``base='mobile'`` and a grasp from the view: offer the base placement a grasp turned
+            from above against a flap's opening (:mod:`~screwgraph.control.grasp_tilt`) when the prior is a
+            horizontal hinge along the bar or across it. Off by default: on campaign seed 9 it opened 16 of
+            the 26 trials where it was offered, the straight grasp 20 (it gains low bottom flaps whose prior
+            is right, and loses top flaps and drawers whose prior is a bottom flap; docs/campaign.md).
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -113,6 +118,7 @@ class TrialConfig:
     click_uv: tuple[float, float] | None = None
     grasp: str | None = None
     base: str = "fixed"
+    tilt_flaps: bool = False
     clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
@@ -150,6 +156,8 @@ class TrialConfig:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
         if self.base not in BASES:
             raise InputError(f"unknown base {self.base!r}; use one of {', '.join(BASES)}")
+        if not isinstance(self.tilt_flaps, bool):
+            raise InputError(f"TrialConfig.tilt_flaps must be True or False, got {self.tilt_flaps!r}")
         if not isinstance(self.clear_view, bool):
             raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
         if self.click_uv is not None:
