@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 from screwgraph.errors import InputError
@@ -109,8 +110,7 @@ class GraspTilt:
     def rotation_world(self, T_world_handle: np.ndarray) -> np.ndarray:
         """The world rotation that turns the straight grasp into this one (about the handle's centre)."""
         u = np.asarray(T_world_handle, dtype=float)[:3, self.axis]
-        k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-        return np.eye(3) + math.sin(self.angle_rad) * k + (1.0 - math.cos(self.angle_rad)) * (k @ k)
+        return gtsam.Rot3.AxisAngle(gtsam.Point3(*u), float(self.angle_rad)).matrix()
 
     def summary(self) -> str:
         about = "the bar" if self.axis == BAR else "the closing axis"

@@ -11,9 +11,9 @@ pose (and the lift's height, one of ``MOBILE_BASE.lift_heights_m``) from
 platform at that pose (the drive is not simulated), its clock carried on; the part has not been touched,
 so it is where it was. When no pose reaches the grasp, the base stays and the record says why (the
 approach then fails ``unreachable``). With the bar seen (``bar``: the view's
-:class:`~screwgraph.perception.handle_grasp.HandleGrasp`), grasps turned about the bar against the
-prior's opening (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) are checked beside the straight one,
-and the one chosen is returned for the controller.
+:class:`~screwgraph.perception.handle_grasp.HandleGrasp`; the trial passes it with ``tilt_flaps``), grasps
+turned from above against the prior's opening (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) are
+checked beside the straight one, and the one chosen is returned for the controller.
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
         bar.standoff_m - bar.width_m / 2)
     start = np.array(desc.robot_base_position_world_m)
     record = {"mode": "mobile", "start_position_m": [float(v) for v in start],
-              "start_yaw_deg": float(desc.robot_base_yaw_deg)}
+              "start_yaw_deg": float(desc.robot_base_yaw_deg),
+              "tilts_checked_deg": [float(np.degrees(t.angle_rad)) for t in tilts]}
     try:
         placement = choose_base_pose(T_world_handle, hypotheses, MOBILE_BASE.lift_heights_m, opening=config.controller,
                                      facing_hint=start - T_world_handle[:3, 3], tilts=tilts)
@@ -48,15 +49,13 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
         record.update(position_m=record["start_position_m"], yaw_deg=record["start_yaw_deg"], moved_m=0.0,
                       inside=[], outside=[h.label for h in hypotheses], joint_margin=None,
                       failure=error.reason, summary=f"base: stayed where it was: {error.reason}",
-                      tilts_checked_deg=[float(np.degrees(t.angle_rad)) for t in tilts], grasp_tilt_deg=0.0,
-                      open_width_m=None)
+                      grasp_tilt_deg=0.0, open_width_m=None)
         return world, record, None
     record.update(position_m=list(placement.position_world_m), yaw_deg=float(placement.yaw_deg),
                   moved_m=float(np.linalg.norm(np.array(placement.position_world_m) - start)),
                   inside=list(placement.inside), outside=list(placement.outside),
                   joint_margin=float(placement.joint_margin), cpu_s=float(placement.cpu_s),
                   n_candidates=int(placement.n_candidates), failure=None, summary=placement.summary(),
-                  tilts_checked_deg=[float(np.degrees(t.angle_rad)) for t in tilts],
                   grasp_tilt_deg=0.0 if placement.grasp_tilt is None else float(np.degrees(placement.grasp_tilt.angle_rad)),
                   open_width_m=None if placement.grasp_tilt is None else float(placement.grasp_tilt.open_width_m))
     moved = replace(desc, robot_base_position_world_m=placement.position_world_m,
