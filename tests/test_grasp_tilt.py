@@ -164,7 +164,9 @@ def test_no_tilt_for_doors_drawers_a_slanted_hinge_or_an_unseen_bar():
     assert grasp_tilts(T, flap, JointType.REVOLUTE, target, 0.04, 0.04) == ()
 
 
-@pytest.mark.parametrize("field, value", [("fractions", (-0.1,)), ("fractions", ()), ("max_tilt_deg", 90.0), ("face_margin_m", float("nan"))])
+@pytest.mark.parametrize("field, value", [("fractions", (-0.1,)), ("fractions", ()), ("fractions", ("a",)),
+                                          ("fractions", 0.5), ("max_tilt_deg", 90.0), ("max_tilt_deg", "45"),
+                                          ("face_margin_m", float("nan")), ("bar_clearance_m", None)])
 def test_bad_tilt_settings_are_refused(field, value):
     with pytest.raises(InputError, match=f"GraspTiltConfig.{field} must be"):
         GraspTiltConfig(**{field: value})

@@ -83,15 +83,20 @@ class GraspTiltConfig:
     housing_clearance_m: float = 0.005
 
     def __post_init__(self):
-        if not self.fractions or not all(math.isfinite(f) and f > 0.0 for f in self.fractions):
+        fractions = self.fractions if isinstance(self.fractions, (tuple, list)) else ()
+        if not fractions or not all(_is_number(f) and math.isfinite(f) and f > 0.0 for f in fractions):
             raise InputError(f"GraspTiltConfig.fractions must be numbers > 0, got {self.fractions!r}")
         for name in ("max_tilt_deg", "max_axis_angle_deg", "max_hinge_elevation_deg",
                      "face_margin_m", "bar_clearance_m", "housing_clearance_m"):
             value = getattr(self, name)
-            if not math.isfinite(value) or value < 0.0:
+            if not _is_number(value) or not math.isfinite(value) or value < 0.0:
                 raise InputError(f"GraspTiltConfig.{name} must be a finite number >= 0, got {value!r}")
         if self.max_tilt_deg >= 90.0:
             raise InputError(f"GraspTiltConfig.max_tilt_deg must be below 90, got {self.max_tilt_deg!r}")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 #: The handle's axes a grasp may be turned about: its x (along the bar) and its y (across it, in the face).

@@ -96,6 +96,9 @@ class OpeningController:
         self.events: list[tuple[float, str]] = []
         self.q_cmd = np.asarray(robot.joint_positions(), dtype=float)
         self.max_setpoint_speed_rad_s = 0.0
+        #: (phase, set point) of every cycle from the insertion on: the path the grasp and the opening took,
+        #: which :class:`~screwgraph.control.return_and_release.ReturnAndRelease` retraces.
+        self.setpoints: list[tuple[str, np.ndarray]] = []
         self._opening = CompliantOpening(robot, kinematics, self.ik, self.estimator,
                                          TwistChoice.from_prior(prior, T_world_handle), config, self.events)
         self._phase_t0 = robot.time_s()
@@ -167,7 +170,10 @@ class OpeningController:
             q_prev = self.q_cmd
             q_meas = np.asarray(self.robot.joint_positions(), dtype=float)
             phase = self._opening if self.phase == "open" else self._grasp
+            stepped = self.phase
             self.q_cmd, next_phase = phase.step(self.q_cmd, q_meas)
+            if stepped != "approach":
+                self.setpoints.append((stepped, np.array(self.q_cmd, dtype=float)))
             if next_phase == "open":
                 self._enter("open")
                 self.q_cmd = self._opening.start(q_meas)

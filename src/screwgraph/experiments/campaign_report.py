@@ -80,9 +80,17 @@ def summarise(records: list[dict]) -> dict:
         "unclassified": sum(1 for r in records if not r.get("success") and failure_class(r) not in FAILURE_CLASSES),
         "limit_violations": sum(int(r.get("limit_violations") or 0) for r in records),
         "velocity_violations": sum(int(r.get("velocity_violations") or 0) for r in records),
+        "second_stances": sum(1 for r in records if _stood_again(r)),
+        "second_stances_opened": sum(1 for r in records if _stood_again(r) and r.get("success")),
         "sim_time_s": sum(float(r.get("sim_time_s") or 0.0) for r in records),
         "cpu_time_s": sum(float(r.get("cpu_time_s") or 0.0) for r in records),
     }
+
+
+def _stood_again(record: dict) -> bool:
+    """Whether the trial stood again after its opening left the workspace (trials/restand_step.py)."""
+    stance = record.get("second_stance")
+    return bool(stance) and stance.get("reason") is None
 
 
 def write_report(records: list[dict], out: Path, meta: dict) -> dict:
@@ -112,6 +120,8 @@ def write_report(records: list[dict], out: Path, meta: dict) -> dict:
               for row, v in s["by_row"].items()]
     lines += ["", "## Failure taxonomy", "", "| class | what it means | trials |", "|---|---|---|"]
     lines += [f"| {cls} | {meaning} | {s['failures'].get(cls, 0)} |" for cls, meaning in FAILURE_CLASSES.items()]
+    lines += ["", f"Stood again after the opening left the workspace (carried back, let go, moved, grasped again): "
+              f"{s['second_stances']} trials, {s['second_stances_opened']} of them opened."]
     failed = [r for r in records if not r.get("success")]
     if failed:
         lines += ["", "Every failed trial (index, kind, class, the last events or the error):", ""]

@@ -3,6 +3,7 @@
 Usage (inside :func:`~screwgraph.trials.open_trial.run_trial`, with ``TrialConfig.base == 'mobile'``)::
 
     world, record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config, bar=grasp)
+    moved_desc, record, tilt = choose_stance(world.desc, T_world_handle, guess, config)   # where, without moving
 
 The hypotheses of the opening path come from the guess (the prior's path first; the generic fronts with
 less weight, or alone without a prior: :func:`~screwgraph.control.base_placement.opening_hypotheses`), the
@@ -31,7 +32,13 @@ from screwgraph.robots.mobile_base import MOBILE_BASE
 def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar=None) -> tuple:
     """The world with the platform at the chosen pose (or ``world`` itself), the ``base`` record, and the
     grasp's tilt (a :class:`~screwgraph.control.grasp_tilt.GraspTilt`, or None: straight)."""
-    desc = world.desc
+    moved, record, tilt = choose_stance(world.desc, T_world_handle, guess, config, bar)
+    return (world if moved is None else world.moved_to(moved)), record, tilt
+
+
+def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None) -> tuple:
+    """Where to stand, before moving: the scene description with the platform at the chosen pose (None when
+    no pose reaches the grasp), the ``base`` record and the grasp's tilt (see :func:`stand_where_it_reaches`)."""
     hypotheses = opening_hypotheses(T_world_handle, guess.twist_world, guess.joint_type, config.target_rad,
                                     config.target_m, lead_m=config.controller.max_lead_m)
     prior = hypotheses[0] if guess.joint_type is not None and hypotheses[0].label.startswith("prior") else None
@@ -50,7 +57,7 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
                       inside=[], outside=[h.label for h in hypotheses], joint_margin=None,
                       failure=error.reason, summary=f"base: stayed where it was: {error.reason}",
                       grasp_tilt_deg=0.0, open_width_m=None)
-        return world, record, None
+        return None, record, None
     record.update(position_m=list(placement.position_world_m), yaw_deg=float(placement.yaw_deg),
                   moved_m=float(np.linalg.norm(np.array(placement.position_world_m) - start)),
                   inside=list(placement.inside), outside=list(placement.outside),
@@ -60,4 +67,4 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
                   open_width_m=None if placement.grasp_tilt is None else float(placement.grasp_tilt.open_width_m))
     moved = replace(desc, robot_base_position_world_m=placement.position_world_m,
                     robot_base_yaw_deg=placement.yaw_deg)
-    return world.moved_to(moved), record, placement.grasp_tilt
+    return moved, record, placement.grasp_tilt

@@ -32,7 +32,10 @@ The trial's parts, each in its module (their names are re-exported here):
   estimated opening for an unknown joint (:func:`estimated_opening`), the per-cycle watch of violations
   and of the grasp, and the tangent similarity;
 * :mod:`~screwgraph.trials.trial_result` -- :class:`TrialResult`, the record of a trial, its
-  summary and JSON form, and :data:`FAILURES`.
+  summary and JSON form, and :data:`FAILURES`;
+* :mod:`~screwgraph.trials.base_step` and :mod:`~screwgraph.trials.restand_step` -- with the mobile
+  base: where to stand before the approach, and, once, again after an opening that left the workspace
+  (the part carried back and let go, the platform moved, the handle grasped again).
 """
 
 from __future__ import annotations
@@ -135,31 +138,50 @@ def run_trial(config: TrialConfig = TrialConfig(),
                                                               and config.tilt_flaps else None)
             if on_frame is not None:
                 on_frame(world, world.robot.time_s() - t_trial0)
-        estimator = OnlineArticulationEstimator(
-            OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
-                         max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
+        estimator = _estimator(config, guess)
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
                                        estimator, guess, config.controller, grasp_tilt=tilt)
         scorer = TrialScorer(world, front, config)
-        t_start, cycles = world.robot.time_s(), 0
-        while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:
-            q_prev, n_logged = controller.q_cmd, len(controller.history)
-            controller.cycle()
-            scorer.update(controller, q_prev)
-            if scorer.truth_known and len(controller.history) > n_logged:
-                controller.history[-1]["opened"] = world.front_opening(front)
-            cycles += 1
-            if on_frame is not None and cycles % config.frame_every == 0:
-                on_frame(world, world.robot.time_s() - t_trial0)
-            if scorer.slipped or scorer.grasp_lost:
-                break
+        frames = _Frames(on_frame, config.frame_every, t_trial0)
+        _open(world, controller, scorer, config, frames)
+        T_world_handle_start = T_world_handle
+        stances = [(controller, estimator)]
+        second_stance, return_events = None, []
+        if config.base == "mobile" and config.stand_again and controller.failure == "unreachable" \
+                and controller.T_world_grasp0 is not None and not (scorer.slipped or scorer.grasp_lost):
+            from screwgraph.control.return_and_release import ReturnAndRelease
+            from screwgraph.trials.restand_step import handle_after_release, plan_second_stance
+
+            plan = plan_second_stance(world.desc, estimator.estimate(), T_world_handle, config,
+                                      bar=grasp if config.grasp_source == "view" else None)
+            second_stance = plan.record
+            if plan.moved_desc is not None:
+                back = ReturnAndRelease(world.robot, controller.kinematics, controller.setpoints, config.controller)
+                while not back.finished:
+                    q_prev = back.q_cmd
+                    back.cycle()
+                    scorer.watch_arm(back.q_cmd, q_prev, config.controller.dt_s)
+                    frames.cycle(world)
+                return_events = back.events
+                T_world_handle = handle_after_release(T_world_handle, controller.T_world_grasp0,
+                                                      back.T_world_grasp_released)
+                world = world.moved_to(plan.moved_desc, keep_parts=True)
+                scorer.rebind(world)
+                frames.now(world)
+                estimator = _estimator(config, plan.guess)
+                controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
+                                               estimator, plan.guess, config.controller, grasp_tilt=plan.tilt)
+                _open(world, controller, scorer, config, frames)
+                stances.append((controller, estimator))
+                second_stance["summary"] = (f"stood again for {plan.guess.description}: "
+                                            f"{plan.record['base']['summary']}")
         sim_time = world.robot.time_s() - t_trial0  # with the network prior's camera step, if any
         estimate = estimator.estimate(covariance=False)
         target, unit = trial_target(world, front, config, None if estimate is None else estimate.joint_type)
         if scorer.truth_known:
             opened, opened_final = scorer.opened, world.front_opening(front)
         else:
-            opened, opened_final = estimated_opening(estimate, controller.T_world_grasp0, scorer.poses_world)
+            opened, opened_final = estimated_opening(estimate, stances[0][0].T_world_grasp0, scorer.poses_world)
         notes = ["the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
             if world.handle_flipped(front) else []
         if scorer.truth_known and world.front_joint_type(front) is JointType.REVOLUTE \
@@ -201,14 +223,54 @@ def run_trial(config: TrialConfig = TrialConfig(),
         sim_time_s=float(sim_time), wall_time_s=time.perf_counter() - wall_start, failure=failure,
         prior=config.prior, prior_type=None if guess.joint_type is None else guess.joint_type.value,
         prior_wrong=guess.wrong_type, prior_description=guess.description, seed=int(config.seed),
-        n_measurements=int(estimator.n_measurements), cpu_time_s=time.process_time() - cpu_start,
-        estimator_cpu_s=float(controller.estimator_cpu_s),
-        forced_resolves=int(controller.forced_resolves),
-        explorations=int(controller.explorations), exploration_time_s=float(controller.exploration_time_s),
+        n_measurements=sum(int(e.n_measurements) for _, e in stances), cpu_time_s=time.process_time() - cpu_start,
+        estimator_cpu_s=sum(float(c.estimator_cpu_s) for c, _ in stances),
+        forced_resolves=sum(int(c.forced_resolves) for c, _ in stances),
+        explorations=sum(int(c.explorations) for c, _ in stances),
+        exploration_time_s=sum(float(c.exploration_time_s) for c, _ in stances),
         opening_source="truth" if scorer.truth_known else "estimate",
-        handle_position_world_m=[float(v) for v in T_world_handle[:3, 3]],
+        handle_position_world_m=[float(v) for v in T_world_handle_start[:3, 3]],
         object_file=config.object_file,
         object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
         object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
-        notes=notes, events=list(seen.events) + list(controller.events), history=controller.history,
-        vision=None if observation is None else observation.record, grasp=grasp_record, base=base_record)
+        notes=notes, events=list(seen.events) + list(stances[0][0].events) + list(return_events)
+        + [e for c, _ in stances[1:] for e in c.events], history=[h for c, _ in stances for h in c.history],
+        vision=None if observation is None else observation.record, grasp=grasp_record, base=base_record,
+        second_stance=second_stance)
+
+
+def _estimator(config: TrialConfig, guess) -> OnlineArticulationEstimator:
+    return OnlineArticulationEstimator(
+        OnlineConfig(estimator=EstimatorConfig(noise=config.measurement_noise),
+                     max_resolve_measurements=config.max_resolve_measurements), prior=guess.prior)
+
+
+class _Frames:
+    """Calls ``on_frame(world, t)`` every ``every`` control cycles (``t``: simulated seconds since ``t0``)."""
+
+    def __init__(self, on_frame, every: int, t0: float):
+        self.on_frame, self.every, self.t0, self.cycles = on_frame, every, t0, 0
+
+    def cycle(self, world: SimWorld) -> None:
+        self.cycles += 1
+        if self.on_frame is not None and self.cycles % self.every == 0:
+            self.now(world)
+
+    def now(self, world: SimWorld) -> None:
+        if self.on_frame is not None:
+            self.on_frame(world, world.robot.time_s() - self.t0)
+
+
+def _open(world: SimWorld, controller: OpeningController, scorer: TrialScorer, config: TrialConfig,
+          frames: _Frames) -> None:
+    """Cycle ``controller`` until it finishes, the grasp slips or is lost, or ``time_limit_s`` passes."""
+    t_start = world.robot.time_s()
+    while not controller.finished and world.robot.time_s() - t_start < config.time_limit_s:
+        q_prev, n_logged = controller.q_cmd, len(controller.history)
+        controller.cycle()
+        scorer.update(controller, q_prev)
+        if scorer.truth_known and len(controller.history) > n_logged:
+            controller.history[-1]["opened"] = world.front_opening(scorer.front)
+        frames.cycle(world)
+        if scorer.slipped or scorer.grasp_lost:
+            break

@@ -75,6 +75,9 @@ class TrialConfig:
             horizontal hinge along the bar or across it. Off by default: on campaign seed 9 it opened 16 of
             the 26 trials where it was offered, the straight grasp 20 (it gains low bottom flaps whose prior
             is right, and loses top flaps and drawers whose prior is a bottom flap; docs/campaign.md).
+        stand_again: with ``base='mobile'``: when the opening leaves the workspace half-way, carry the part
+            back, let go, stand where the estimated path is reachable and open again, once
+            (:mod:`~screwgraph.trials.restand_step`); False: the trial fails ``unreachable`` there.
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -119,6 +122,7 @@ class TrialConfig:
     grasp: str | None = None
     base: str = "fixed"
     tilt_flaps: bool = False
+    stand_again: bool = True
     clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
@@ -156,8 +160,9 @@ class TrialConfig:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
         if self.base not in BASES:
             raise InputError(f"unknown base {self.base!r}; use one of {', '.join(BASES)}")
-        if not isinstance(self.tilt_flaps, bool):
-            raise InputError(f"TrialConfig.tilt_flaps must be True or False, got {self.tilt_flaps!r}")
+        for name in ("tilt_flaps", "stand_again"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"TrialConfig.{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.clear_view, bool):
             raise InputError(f"TrialConfig.clear_view must be True or False, got {self.clear_view!r}")
         if self.click_uv is not None:

@@ -62,6 +62,7 @@ class TrialResult:
     vision: dict | None = None  # prior 'network': the camera step (click, mask, prior, errors, timings, failure)
     grasp: dict | None = None  # grasp 'view': the grasp from the view (shape, size) and its errors from the site
     base: dict | None = None  # base 'mobile': where it stood and why (trials/base_step.py)
+    second_stance: dict | None = None  # base 'mobile': whether it stood again, where and why (trials/restand_step.py)
     events: list = field(default_factory=list)  # (t, phase or event)
     history: list = field(default_factory=list)  # dicts: t, joint_type, twist, theta, type_probabilities,
     #                                              n_measurements, twist_source, theta_target, opened (truth)
@@ -108,6 +109,8 @@ class TrialResult:
                          f"{100 * g['centre_error_m']:.1f} cm and {g['axis_error_deg']:.1f} deg from the handle site")
         if self.base is not None:
             lines.append(self.base["summary"])
+        if self.second_stance is not None:
+            lines.append(self.second_stance.get("summary") or f"did not stand again: {self.second_stance['reason']}")
         lines.append(f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f}"
                      f"{estimated} of {scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true "
                      f"{self.joint_type_true}), tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated "

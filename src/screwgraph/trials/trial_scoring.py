@@ -70,15 +70,25 @@ class TrialScorer:
         self._off_since: float | None = None
 
     def update(self, controller: OpeningController, q_cmd_prev: np.ndarray) -> None:
-        robot, dt = self.world.robot, controller.config.dt_s
-        q, qdot = robot.joint_positions(), robot.joint_velocities()
-        self.joint_limits.observe(q, qdot, controller.q_cmd, q_cmd_prev, dt)
-        if self.truth_known:
-            self.opened = max(self.opened, self.world.front_opening(self.front))
-        elif controller.phase == "open":
+        q = self.watch_arm(controller.q_cmd, q_cmd_prev, controller.config.dt_s)
+        if not self.truth_known and controller.phase == "open":
             self.poses_world.append(controller.kinematics.T_world_grasp(q))
         if controller.phase in ("open", "done"):
-            self._watch_grasp(robot.time_s())
+            self._watch_grasp(self.world.robot.time_s())
+
+    def watch_arm(self, q_cmd: np.ndarray, q_cmd_prev: np.ndarray, dt: float) -> np.ndarray:
+        """Count this cycle's joint-range and speed violations (of any motion of the arm); the joint angles."""
+        robot = self.world.robot
+        q, qdot = robot.joint_positions(), robot.joint_velocities()
+        self.joint_limits.observe(q, qdot, q_cmd, q_cmd_prev, dt)
+        if self.truth_known:
+            self.opened = max(self.opened, self.world.front_opening(self.front))
+        return q
+
+    def rebind(self, world: SimWorld) -> None:
+        """Go on scoring in ``world`` (the platform moved, the parts as they were): the counts and the
+        largest opening carry on; the grasp is watched afresh from the next grasp."""
+        self.world, self._distance0, self._off_since = world, None, None
 
     def _watch_grasp(self, t: float) -> None:
         check = self.world.grasp_check(self.front)

@@ -49,6 +49,12 @@ from screwgraph.world.scene import (
 )
 from screwgraph.world.sim_robot import SimRobot
 
+#: qpos and qvel sizes of MuJoCo's joint types (free, ball, slide, hinge).
+_QPOS_SIZE = {int(mujoco.mjtJoint.mjJNT_FREE): 7, int(mujoco.mjtJoint.mjJNT_BALL): 4,
+              int(mujoco.mjtJoint.mjJNT_SLIDE): 1, int(mujoco.mjtJoint.mjJNT_HINGE): 1}
+_DOF_SIZE = {int(mujoco.mjtJoint.mjJNT_FREE): 6, int(mujoco.mjtJoint.mjJNT_BALL): 3,
+             int(mujoco.mjtJoint.mjJNT_SLIDE): 1, int(mujoco.mjtJoint.mjJNT_HINGE): 1}
+
 
 class SimWorld:
     """A scene with the iiwa, ready to run: the arm at ``q0_rad`` holding still, the gripper open.
@@ -87,14 +93,30 @@ class SimWorld:
         for obj in object_fronts:
             self._fronts[obj.object_name] = object_front(self.model, self.data, desc, obj)
 
-    def moved_to(self, desc: SceneDescription) -> "SimWorld":
+    def moved_to(self, desc: SceneDescription, keep_parts: bool = False) -> "SimWorld":
         """A new world of ``desc`` (the same scene with the robot's base elsewhere), its clock carried on.
 
-        The arm starts at home with the gripper open, the parts closed; this world is closed. It is how a
+        The arm starts at home with the gripper open; the parts closed or, with ``keep_parts``, where and
+        as they move now (every joint that is not the robot's, by name); this world is closed. It is how a
         mobile base's move is simulated: the drive itself is not.
         """
         moved = SimWorld(desc, **self._settings)
         moved.data.time = self.data.time
+        if keep_parts:
+            for j in range(self.model.njnt):
+                name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) or ""
+                if name.startswith(ROBOT_PREFIX):
+                    continue
+                k = mujoco.mj_name2id(moved.model, mujoco.mjtObj.mjOBJ_JOINT, name) if name else -1
+                if k < 0:
+                    raise InputError(f"the moved scene has no joint {name!r} to carry the part's state to")
+                n_q = _QPOS_SIZE[int(self.model.jnt_type[j])]
+                n_v = _DOF_SIZE[int(self.model.jnt_type[j])]
+                a, b = self.model.jnt_qposadr[j], moved.model.jnt_qposadr[k]
+                moved.data.qpos[b:b + n_q] = self.data.qpos[a:a + n_q]
+                a, b = self.model.jnt_dofadr[j], moved.model.jnt_dofadr[k]
+                moved.data.qvel[b:b + n_v] = self.data.qvel[a:a + n_v]
+            mujoco.mj_forward(moved.model, moved.data)
         self.close()
         return moved
 

@@ -1,0 +1,200 @@
+"""The mobile base's second stance: carry the part back, let go, stand where the estimated path is reachable.
+
+Unit tests of the motion back (a recording robot), the world moved with its parts as they are, the
+estimate as a guess, the handle found from the encoders and the reasons not to stand again; the flag's
+checks; and a seeded campaign trial that fails without the second stance and opens with it.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from screwgraph.control.opening_config import OpeningConfig
+from screwgraph.control.return_and_release import ReturnAndRelease
+from screwgraph.control.robot_kinematics import RobotKinematics
+from screwgraph.errors import InputError
+from screwgraph.robot_interface import RobotInterface
+from screwgraph.robots.iiwa14 import HOME_Q_RAD
+from screwgraph.screw import JointType
+from screwgraph.trials.restand_step import estimate_guess, handle_after_release, plan_second_stance
+
+
+class RecordingRobot(RobotInterface):
+    """Holds every commanded set point and gripper call; the encoders read the last set point."""
+
+    def __init__(self, q0):
+        self.q, self.t, self.commands, self.gripper, self.stiffness = np.array(q0, float), 0.0, [], [], []
+
+    def joint_positions(self):
+        return self.q.copy()
+
+    def joint_velocities(self):
+        return np.zeros(7)
+
+    def command_joint_positions(self, q_desired_rad):
+        self.q = np.array(q_desired_rad, float)
+        self.commands.append((self.t, self.q.copy()))
+
+    def set_stiffness(self, stiffness_nm_rad):
+        self.stiffness.append((self.t, np.array(stiffness_nm_rad)))
+
+    def set_gripper(self, closed, open_width_m=None):
+        self.gripper.append((self.t, closed))
+
+    def gripper_width_m(self):
+        return 0.02
+
+    def step(self, dt_s):
+        self.t += dt_s
+
+    def time_s(self):
+        return self.t
+
+
+def _setpoints():
+    """Insertion 5 cycles, gripper 3, opening 10: each a distinct posture near home."""
+    out = [("insert", HOME_Q_RAD + 0.001 * k) for k in range(5)]
+    out += [("close_gripper", HOME_Q_RAD + 0.005)] * 3
+    out += [("open", HOME_Q_RAD + 0.01 + 0.002 * k) for k in range(10)]
+    return out
+
+
+def test_return_and_release_retraces_the_opening_lets_go_and_backs_off():
+    robot, config = RecordingRobot(HOME_Q_RAD + 0.028), OpeningConfig()
+    back = ReturnAndRelease(robot, RobotKinematics(), _setpoints(), config, hold_s=0.2)
+    while not back.finished:
+        back.cycle()
+        assert robot.t < 10.0
+    q = [c[1] for c in robot.commands]
+    opening = [p for phase, p in _setpoints() if phase == "open"]
+    insert = [p for phase, p in _setpoints() if phase == "insert"]
+    # The opening's set points in reverse, one per cycle, then held at its first ...
+    np.testing.assert_allclose(q[:10], opening[::-1])
+    n_hold = sum(1 for p in q if np.allclose(p, opening[0]))
+    assert n_hold >= round(0.2 / config.dt_s)
+    # ... the gripper opens only after the hold, with the arm at the start of the opening ...
+    t_open = next(t for t, closed in robot.gripper if not closed)
+    assert t_open >= 0.2 and np.allclose(q[9], opening[0])
+    np.testing.assert_allclose(back.T_world_grasp_released, RobotKinematics().T_world_grasp(opening[0]))
+    # ... then, stiff again, the insertion backwards: off the bar.
+    assert robot.stiffness and robot.stiffness[-1][0] >= t_open + config.gripper_close_time_s - 1e-9
+    np.testing.assert_allclose(q[-5:], insert[::-1])
+    assert [e for _, e in back.events] == ["return", "hold", "release", "back_off", "done"]
+
+
+def test_return_and_release_refuses_nothing_to_retrace_and_a_bad_hold():
+    robot = RecordingRobot(HOME_Q_RAD)
+    with pytest.raises(InputError, match="nothing to retrace: the set points hold no cycle of the opening"):
+        ReturnAndRelease(robot, RobotKinematics(), [("insert", HOME_Q_RAD)], OpeningConfig())
+    with pytest.raises(InputError, match="hold_s must be a finite number of seconds of at least 0, got -1"):
+        ReturnAndRelease(robot, RobotKinematics(), _setpoints(), OpeningConfig(), hold_s=-1.0)
+
+
+def test_the_world_moved_keeps_its_parts_where_they_are():
+    from dataclasses import replace
+
+    from screwgraph.world.sim_world import SimWorld
+
+    world = SimWorld()
+    front = world.front_names[0]
+    joint = world._front(front).joint_id
+    world.data.qpos[world.model.jnt_qposadr[joint]] = 0.4 if world.front_joint_type(front) is JointType.REVOLUTE \
+        else 0.1
+    import mujoco
+
+    mujoco.mj_forward(world.model, world.data)
+    opened, time_s = world.front_opening(front), world.data.time
+    assert opened > 0.05
+    desc = replace(world.desc, robot_base_position_world_m=(-0.2, 0.1, world.desc.robot_base_position_world_m[2]))
+    moved = world.moved_to(desc, keep_parts=True)
+    try:
+        assert moved.front_opening(front) == pytest.approx(opened, abs=1e-9)
+        assert moved.data.time == time_s
+        np.testing.assert_allclose(moved.robot.joint_positions(), HOME_Q_RAD, atol=1e-9)
+        again = moved.moved_to(desc)  # without keep_parts: closed, as before
+        assert again.front_opening(front) == pytest.approx(0.0, abs=1e-9)
+        again.close()
+    finally:
+        moved.close()
+
+
+class _Estimate:
+    def __init__(self, joint_type, twist, covariance=None, thetas=(0.0, 0.3, 0.6)):
+        self.joint_type, self.twist_world, self.covariance_world = joint_type, np.asarray(twist, float), covariance
+        self.thetas = np.asarray(thetas)
+        self.n_measurements = len(self.thetas)
+
+
+def test_the_estimate_becomes_a_guess_with_at_least_the_default_prior_spread():
+    assert estimate_guess(None) is None
+    assert estimate_guess(_Estimate(JointType.RIGID, np.zeros(6))) is None
+    xi = [0.0, 0.0, 1.0, 0.5, -0.2, 0.0]
+    guess = estimate_guess(_Estimate(JointType.REVOLUTE, xi))
+    assert guess.joint_type is JointType.REVOLUTE and guess.kind == "estimate"
+    np.testing.assert_allclose(guess.prior.covariance, np.eye(6) * 0.05**2)
+    assert "revolute, 3 poses over 34 deg" in guess.description
+    cov = np.diag([1e-4, 2e-4, 3e-4, 4e-4, 5e-4, 6e-4])
+    guess = estimate_guess(_Estimate(JointType.PRISMATIC, [0, 0, 0, 1.0, 0, 0], cov, thetas=(0.0, 0.12)))
+    np.testing.assert_allclose(guess.prior.covariance, cov + np.eye(6) * 0.05**2)
+    assert "12 cm" in guess.description
+
+
+def test_the_handle_moves_with_the_grasp_from_the_encoders():
+    rng = np.random.default_rng(3)
+    T_handle0 = np.eye(4)
+    T_handle0[:3, 3] = rng.normal(size=3)
+    T_grasp0 = T_handle0.copy()
+    T_grasp0[:3, 3] += [0.0, 0.0, 0.05]
+    np.testing.assert_allclose(handle_after_release(T_handle0, T_grasp0, T_grasp0), T_handle0, atol=1e-12)
+    c, s = math.cos(0.3), math.sin(0.3)
+    motion = np.array([[c, -s, 0, 0.1], [s, c, 0, -0.2], [0, 0, 1, 0.0], [0, 0, 0, 1]])
+    np.testing.assert_allclose(handle_after_release(T_handle0, T_grasp0, motion @ T_grasp0), motion @ T_handle0,
+                               atol=1e-12)
+
+
+def test_no_second_stance_without_a_moving_estimate():
+    from screwgraph.trials.trial_config import TrialConfig
+
+    plan = plan_second_stance(None, None, np.eye(4), TrialConfig(base="mobile"))
+    assert plan.moved_desc is None and plan.record["reason"] == "no moving estimate to stand for"
+
+
+def test_stand_again_is_a_bool_and_its_flag_needs_the_mobile_base(capsys):
+    from screwgraph.cli import main
+    from screwgraph.trials.trial_config import TrialConfig
+
+    assert main(["open", "--no-stand-again"]) == 2
+    assert "--no-stand-again needs --base mobile" in capsys.readouterr().err
+    with pytest.raises(InputError, match="TrialConfig.stand_again must be True or False"):
+        TrialConfig(stand_again=1)
+
+
+def test_campaign_specs_name_stand_again_only_when_off():
+    from screwgraph.experiments.campaign_trials import campaign_trial
+
+    assert "stand_again" not in campaign_trial(9, 80)
+    assert campaign_trial(9, 80, stand_again=False)["stand_again"] is False
+
+
+@pytest.mark.slow
+def test_a_drawer_whose_opening_left_the_workspace_opens_from_a_second_stance():
+    """Campaign seed 9, #100: a drawer whose network prior was a flap. The first stance leaves the workspace at
+    23 of 25 cm (``unreachable``); the part is carried back, let go, the base moves and the drawer opens, with
+    no joint-range or speed violation on the way back."""
+    from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
+
+    spec = campaign_trial(9, 100)
+    assert spec["kind"] == "drawer" and "stand_again" not in spec
+    r = run_campaign_trial(spec)
+    assert r["error"] is None
+    events = [e for _, e in r["events"]]
+    failed_at = events.index("failed: unreachable")
+    assert events[failed_at + 1:failed_at + 6] == ["return", "hold", "release", "back_off", "done"]
+    assert events[failed_at + 6:].count("approach") == 1 and events[-1] == "done"
+    stance = r["second_stance"]
+    assert stance["reason"] is None and stance["estimate_type"] == "prismatic"
+    assert "prior (prismatic)" in stance["base"]["inside"] and stance["base"]["moved_m"] > 0.05
+    assert stance["summary"].startswith("stood again for the first stance's estimate (prismatic")
+    assert r["success"] and r["opened"] >= r["target"] and r["failure"] is None
+    assert r["limit_violations"] == 0 and r["velocity_violations"] == 0
