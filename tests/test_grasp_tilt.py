@@ -109,13 +109,14 @@ def test_the_open_width_for_a_tilt_puts_the_pads_the_margin_in_front_of_the_face
 def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_none_from_below():
     T = _horizontal_bar((2.0, 0.0, 0.4))
     tilts = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046)
-    assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(40.0), math.radians(20.0)])
+    assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(60.0), math.radians(40.0),
+                                                               math.radians(20.0)])
     tilt = tilts[0]
     assert tilt.axis == BAR
     approach = grasp_candidates(T, tilt)[0][:3, 2]
-    assert approach[2] == pytest.approx(-math.sin(math.radians(40.0)))  # pointing down: from above
-    assert approach[0] == pytest.approx(math.cos(math.radians(40.0)))  # ... and into the part (+x)
-    assert tilt.open_width_m == pytest.approx(open_width_for_tilt(math.radians(40.0), 0.046))
+    assert approach[2] == pytest.approx(-math.sin(math.radians(60.0)))  # pointing down: from above
+    assert approach[0] == pytest.approx(math.cos(math.radians(60.0)))  # ... and into the part (+x)
+    assert tilt.open_width_m == pytest.approx(open_width_for_tilt(math.radians(60.0), 0.046))
     assert 0.018 + 2 * 0.01 <= tilt.open_width_m < GRIPPER_STROKE_M
     # Against the opening, which turns a bottom flap's face to the floor and the dragged grasp up at the handle.
     R_open = gtsam.Rot3.Expmap(_bottom_flap(T)[:3] * math.radians(30.0)).matrix()
@@ -125,12 +126,13 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_none
     assert grasp_tilts(T, top_flap, JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046) == ()  # not from below
     top = grasp_tilts(T, top_flap, JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046,
                       GraspTiltConfig(from_above_only=False))[0]
-    assert grasp_candidates(T, top)[0][2, 2] == pytest.approx(math.sin(math.radians(40)))
-    # A small target turns it by two thirds and one third of the target; a large one by 45 deg at most.
+    assert grasp_candidates(T, top)[0][2, 2] == pytest.approx(math.sin(math.radians(60)))
+    # A small target turns it by all, two thirds and one third of the target; a large one by 60 deg at most.
     small = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(30.0), 0.018, 0.046)
-    assert [abs(t.angle_rad) for t in small] == pytest.approx([math.radians(20.0), math.radians(10.0)])
+    assert [abs(t.angle_rad) for t in small] == pytest.approx([math.radians(30.0), math.radians(20.0),
+                                                              math.radians(10.0)])
     large = grasp_tilts(T, _bottom_flap(T), JointType.REVOLUTE, math.radians(180.0), 0.018, 0.046)
-    assert [abs(t.angle_rad) for t in large] == pytest.approx([math.radians(45.0)])  # 120 and 60 deg, capped
+    assert [abs(t.angle_rad) for t in large] == pytest.approx([math.radians(60.0)])  # 180, 120, 60 deg: capped
 
 
 def test_a_vertical_bar_on_a_bottom_flap_is_turned_about_the_closing_axis_by_at_most_21_deg():
@@ -138,7 +140,7 @@ def test_a_vertical_bar_on_a_bottom_flap_is_turned_about_the_closing_axis_by_at_
     vertical_bar = T.copy()
     vertical_bar[:3, :2] = np.column_stack([T[:3, 1], -T[:3, 0]])  # the same face, the bar upright
     tilts = grasp_tilts(vertical_bar, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.02, 0.046)
-    # Two thirds of 60 deg is capped at 20.9 deg; a third (20 deg) is within 2 deg of it and not offered.
+    # 60 and 40 deg are capped at 20.9 deg; a third of 60 (20 deg) is within 2 deg of it and not offered.
     assert [t.axis for t in tilts] == [ACROSS]
     assert [abs(t.angle_rad) for t in tilts] == pytest.approx([max_tilt_across_rad(0.02, 0.005)])
     assert all(t.open_width_m == GRIPPER_STROKE_M for t in tilts)
@@ -196,8 +198,9 @@ def test_a_sim_robot_opens_its_gripper_to_the_width_asked_and_refuses_a_width_ou
 @pytest.mark.slow
 def test_a_low_bottom_flap_opens_from_the_mobile_base_with_the_grasp_tilted():
     """Campaign seed 7, #201: a bottom flap's horizontal bar 0.41 m up. With the straight grasp the wrist
-    followed the handle down to the floor and the trial ended `unreachable` at 59 of 60 deg; tilted 40 deg
-    against the opening (``tilt_flaps``), the gripper 4.9 cm open, it opens to the target."""
+    followed the handle down to the floor and the trial ended `unreachable` at 59 of 60 deg; tilted against
+    the opening (``tilt_flaps``; 40 deg opened it when that was the most offered, now 60), the gripper 4-5 cm
+    open, it opens to the target."""
     from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
 
     spec = campaign_trial(7, 201, tilt_flaps=True)
@@ -205,7 +208,7 @@ def test_a_low_bottom_flap_opens_from_the_mobile_base_with_the_grasp_tilted():
     assert "tilt_flaps" not in campaign_trial(7, 201)  # the campaigns run before the flag keep their specs
     record = run_campaign_trial(spec)
     assert record["front_kind"] == "bottom" and record["handle_position_world_m"][2] < 0.45
-    assert record["base"]["grasp_tilt_deg"] == pytest.approx(40.0, abs=0.5)
+    assert record["base"]["grasp_tilt_deg"] == pytest.approx(60.0, abs=0.5)
     assert 0.04 < record["base"]["open_width_m"] < GRIPPER_STROKE_M
     assert record["success"], record["failure"]
     assert record["limit_violations"] == 0 and record["velocity_violations"] == 0

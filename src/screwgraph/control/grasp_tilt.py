@@ -59,9 +59,12 @@ class GraspTiltConfig:
 
     #: The tilts offered, as fractions of the target opening, largest first. Measured (docs/campaign.md,
     #: fourth round): 40 deg on a 60 deg target opened seed 7's four low horizontal-bar bottom flaps
-    #: (63-68 deg); 65 deg left no grasp reachable. The pads drag the grasp along by about 2/3.
-    fractions: tuple[float, ...] = (2.0 / 3.0, 1.0 / 3.0)
-    max_tilt_deg: float = 45.0
+    #: (63-68 deg); 65 deg left no grasp reachable. The pads drag the grasp along by about 2/3. With the
+    #: joint measured (a second stance, trials/restand_step.py), 60 deg opened 4 of the 6 low
+    #: horizontal-bar bottom flaps of campaign seed 9 that 40 deg left out of reach (the wrist under the
+    #: handle at the floor): so the full target is offered first, up to ``max_tilt_deg``.
+    fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
+    max_tilt_deg: float = 60.0
     #: The prior's hinge must be within this angle of the bar or of the closing axis (the network's axis
     #: is off by up to 20-25 deg on campaign flaps: seed 7, #92, 23 deg) ...
     max_axis_angle_deg: float = 35.0
