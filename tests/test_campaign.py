@@ -141,3 +141,21 @@ def test_the_same_trials_run_on_a_local_ray(tmp_path):
     local = tmp_path / "local"
     run_campaign(1, local, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
     assert read_records(local)[0]["success"] == next(r for r in records if r["index"] == 0)["success"]
+
+
+def test_a_second_stance_is_classed_by_what_its_own_approach_did_and_counted(tmp_path):
+    first = [[1.0, "approach"], [2.0, "open"], [5.0, "failed: unreachable"], [5.0, "return"], [9.0, "done"]]
+    stood = {"reason": None, "summary": "stood again for ..."}
+    approach_failed = _record(0, False, "unreachable", events=first + [[9.0, "approach"], [12.0, "failed: unreachable"]],
+                              second_stance=stood)
+    left_again = _record(1, False, "unreachable", events=first + [[9.0, "approach"], [11.0, "open"]],
+                         second_stance=stood)
+    opened = _record(2, True, events=first + [[9.0, "approach"], [11.0, "open"], [20.0, "done"]], second_stance=stood)
+    not_stood = _record(3, False, "unreachable", events=first[:3], second_stance={"reason": "no moving estimate"})
+    assert failure_class(approach_failed) == "unreachable before the grasp"
+    assert failure_class(left_again) == failure_class(not_stood) == "left the workspace"
+    summary = write_report([approach_failed, left_again, opened, not_stood], tmp_path,
+                           {"seed": 0, "prior": "none", "grasp": "site", "trials": 4, "runs": []})
+    assert summary["second_stances"] == 3 and summary["second_stances_opened"] == 1
+    assert "Stood again after the opening left the workspace (carried back, let go, moved, grasped again): 3 " \
+           "trials, 1 of them opened." in (tmp_path / "report.md").read_text()
