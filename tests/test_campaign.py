@@ -152,7 +152,8 @@ def test_a_second_stance_is_classed_by_what_its_own_approach_did_and_counted(tmp
                          second_stance=stood)
     opened = _record(2, True, events=first + [[9.0, "approach"], [11.0, "open"], [20.0, "done"]], second_stance=stood)
     not_stood = _record(3, False, "unreachable", events=first[:3], second_stance={"reason": "no moving estimate"})
-    assert failure_class(approach_failed) == "unreachable before the grasp"
+    no_grasp_pose = _record(4, False, "unreachable", events=first + [[9.0, "failed: unreachable"]], second_stance=stood)
+    assert failure_class(approach_failed) == failure_class(no_grasp_pose) == "unreachable before the grasp"
     assert failure_class(left_again) == failure_class(not_stood) == "left the workspace"
     summary = write_report([approach_failed, left_again, opened, not_stood], tmp_path,
                            {"seed": 0, "prior": "none", "grasp": "site", "trials": 4, "runs": []})

@@ -83,6 +83,18 @@ def test_return_and_release_retraces_the_opening_lets_go_and_backs_off():
     assert [e for _, e in back.events] == ["return", "hold", "release", "back_off", "done"]
 
 
+def test_return_and_release_lets_go_as_wide_as_a_tilted_grasp_asked():
+    class WidthRobot(RecordingRobot):
+        def set_gripper(self, closed, open_width_m=None):
+            self.gripper.append((self.t, closed, open_width_m))
+
+    robot = WidthRobot(HOME_Q_RAD)
+    back = ReturnAndRelease(robot, RobotKinematics(), _setpoints(), OpeningConfig(), hold_s=0.0, open_width_m=0.047)
+    while not back.finished:
+        back.cycle()
+    assert robot.gripper == [(pytest.approx(robot.gripper[0][0]), False, 0.047)]
+
+
 def test_return_and_release_refuses_nothing_to_retrace_and_a_bad_hold():
     robot = RecordingRobot(HOME_Q_RAD)
     with pytest.raises(InputError, match="nothing to retrace: the set points hold no cycle of the opening"):
@@ -119,6 +131,18 @@ def test_the_world_moved_keeps_its_parts_where_they_are():
         moved.close()
 
 
+def test_the_parts_state_is_carried_only_to_the_same_scene():
+    from dataclasses import replace
+
+    from screwgraph.world.sim_world import SimWorld
+
+    world = SimWorld()
+    other = replace(world.desc, cabinets=world.desc.cabinets[:0])  # no cabinet: other joints
+    with pytest.raises(InputError, match="only the robot's base may differ when the parts' state is carried over"):
+        world.moved_to(other, keep_parts=True)
+    world.close()
+
+
 class _Estimate:
     def __init__(self, joint_type, twist, covariance=None, thetas=(0.0, 0.3, 0.6)):
         self.joint_type, self.twist_world, self.covariance_world = joint_type, np.asarray(twist, float), covariance
@@ -153,11 +177,21 @@ def test_the_handle_moves_with_the_grasp_from_the_encoders():
                                atol=1e-12)
 
 
-def test_no_second_stance_without_a_moving_estimate():
+def test_no_second_stance_without_a_moving_estimate_or_once_the_estimate_reached_the_target():
     from screwgraph.trials.trial_config import TrialConfig
 
-    plan = plan_second_stance(None, None, np.eye(4), TrialConfig(base="mobile"))
+    config = TrialConfig(base="mobile")
+    plan = plan_second_stance(None, None, np.eye(4), config)
     assert plan.moved_desc is None and plan.record["reason"] == "no moving estimate to stand for"
+    # Past the target by the robot's own measure: standing again would close the part first. (desc is never
+    # looked at: the decision comes before the base placement.)
+    done = _Estimate(JointType.REVOLUTE, [0, 0, 1.0, 0.5, 0, 0], thetas=(0.0, 0.5, config.target_rad + 0.01))
+    plan = plan_second_stance(None, done, np.eye(4), config)
+    assert plan.moved_desc is None and plan.record["reason"] == "the estimate says the part opened to the target"
+    assert plan.record["estimate_opened"] == pytest.approx(config.target_rad + 0.01)
+    slid = _Estimate(JointType.PRISMATIC, [0, 0, 0, 1.0, 0, 0], thetas=(0.0, config.target_m))
+    assert plan_second_stance(None, slid, np.eye(4), config).record["reason"] == \
+        "the estimate says the part opened to the target"
 
 
 def test_stand_again_is_a_bool_and_its_flag_needs_the_mobile_base(capsys):
@@ -178,14 +212,14 @@ def test_campaign_specs_name_stand_again_only_when_off():
 
 
 @pytest.mark.slow
-def test_a_drawer_whose_opening_left_the_workspace_opens_from_a_second_stance():
-    """Campaign seed 9, #100: a drawer whose network prior was a flap. The first stance leaves the workspace at
-    23 of 25 cm (``unreachable``); the part is carried back, let go, the base moves and the drawer opens, with
-    no joint-range or speed violation on the way back."""
+def test_a_top_flap_whose_opening_left_the_workspace_opens_from_a_second_stance():
+    """Campaign seed 8, #74: a top flap 1.16 m up whose network prior was off by 58 deg. The first stance leaves
+    the workspace at about 39 of 60 deg (``unreachable``); the part is carried back, let go, the base moves
+    (the lift up) and the flap opens, with no joint-range or speed violation on the way back."""
     from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
 
-    spec = campaign_trial(9, 100)
-    assert spec["kind"] == "drawer" and "stand_again" not in spec
+    spec = campaign_trial(8, 74)
+    assert spec["kind"] == "top" and "stand_again" not in spec
     r = run_campaign_trial(spec)
     assert r["error"] is None
     events = [e for _, e in r["events"]]
@@ -193,8 +227,9 @@ def test_a_drawer_whose_opening_left_the_workspace_opens_from_a_second_stance():
     assert events[failed_at + 1:failed_at + 6] == ["return", "hold", "release", "back_off", "done"]
     assert events[failed_at + 6:].count("approach") == 1 and events[-1] == "done"
     stance = r["second_stance"]
-    assert stance["reason"] is None and stance["estimate_type"] == "prismatic"
-    assert "prior (prismatic)" in stance["base"]["inside"] and stance["base"]["moved_m"] > 0.05
-    assert stance["summary"].startswith("stood again for the first stance's estimate (prismatic")
-    assert r["success"] and r["opened"] >= r["target"] and r["failure"] is None
+    assert stance["reason"] is None and stance["estimate_type"] == "revolute"
+    assert stance["estimate_opened"] < np.radians(60.0)  # short of the target: worth standing again
+    assert "prior (revolute)" in stance["base"]["inside"] and stance["base"]["moved_m"] > 0.05
+    assert stance["summary"].startswith("stood again for the first stance's estimate (revolute")
+    assert r["success"] and r["opened"] >= r["target"] and r["opened_final"] >= r["target"] and r["failure"] is None
     assert r["limit_violations"] == 0 and r["velocity_violations"] == 0

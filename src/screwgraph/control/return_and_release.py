@@ -48,10 +48,12 @@ class ReturnAndRelease:
             ``open`` are the way back, those of ``insert`` the way off the bar.
         config: the opening's settings (control rate, stiffnesses, gripper time).
         hold_s: the pause at the start of the opening, before the gripper opens.
+        open_width_m: how wide the gripper opens to let go (None: its full stroke); a tilted grasp's width,
+            at which its pads clear the face (:mod:`~screwgraph.control.grasp_tilt`).
     """
 
     def __init__(self, robot: RobotInterface, kinematics: RobotKinematics, setpoints, config: OpeningConfig,
-                 hold_s: float = 0.5):
+                 hold_s: float = 0.5, open_width_m: float | None = None):
         setpoints = list(setpoints)
         self._way_back = [np.asarray(q, dtype=float) for phase, q in reversed(setpoints) if phase == "open"]
         self._way_off = [np.asarray(q, dtype=float) for phase, q in reversed(setpoints) if phase == "insert"]
@@ -60,7 +62,7 @@ class ReturnAndRelease:
         if not np.isfinite(hold_s) or hold_s < 0.0:
             raise InputError(f"hold_s must be a finite number of seconds of at least 0, got {hold_s!r}")
         self.robot, self.kinematics, self.config = robot, kinematics, config
-        self.hold_s = float(hold_s)
+        self.hold_s, self.open_width_m = float(hold_s), open_width_m
         self.phase = "return"
         self.q_cmd = self._way_back[0]
         self.T_world_grasp_released: np.ndarray | None = None
@@ -86,7 +88,7 @@ class ReturnAndRelease:
                 self._enter("hold")
         elif self.phase == "hold" and t - self._phase_t0 >= self.hold_s:
             self.T_world_grasp_released = self.kinematics.T_world_grasp(np.asarray(self.robot.joint_positions()))
-            self.robot.set_gripper(False)
+            self.robot.set_gripper(False, open_width_m=self.open_width_m)
             self._enter("release")
         elif self.phase == "release" and t - self._phase_t0 >= c.gripper_close_time_s:
             self.robot.set_stiffness(np.asarray(c.approach_stiffness_nm_rad))

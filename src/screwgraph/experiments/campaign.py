@@ -57,8 +57,10 @@ def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str,
         if spec != campaign_trial(seed, r["index"], prior, grasp, foreign, tilt_flaps, stand_again):
             raise InputError(f"{out / TRIALS_FILE} holds trials of another campaign (trial {r['index']}: seed "
                              f"{spec.get('seed')}, prior {spec.get('prior')!r}, grasp {spec.get('grasp')!r}, "
-                             f"{spec.get('source')}); use another --out, or the same --seed, --prior, --grasp and "
-                             "--no-foreign (and --tilt-flaps or not), with the same object packages installed, to resume it")
+                             f"{spec.get('source')}, tilt_flaps {bool(spec.get('tilt_flaps', False))}, stand_again "
+                             f"{bool(spec.get('stand_again', True))}); use another --out, or the same --seed, --prior, "
+                             "--grasp and --no-foreign (and --tilt-flaps and --no-stand-again or not), with the same "
+                             "object packages installed, to resume it")
 
 
 def _end_with_newline(path: Path) -> None:

@@ -40,9 +40,9 @@ def failure_class(record: dict) -> str | None:
         return "no grasp from the view" if str(record.get("error", "")).startswith("PerceptionError") else "crashed"
     if failure == "unreachable":
         events = [event for _, event in record.get("events", [])]
-        # After the last approach (a second stance approaches again): did the opening start?
-        last_approach = max((i for i, event in enumerate(events) if event == "approach"), default=-1)
-        if "open" in events[last_approach + 1:]:
+        # In the last stance (a second stance begins after the part was carried back): did the opening start?
+        last_return = max((i for i, event in enumerate(events) if event == "return"), default=-1)
+        if "open" in events[last_return + 1:]:
             return "left the workspace"
         # The base stayed where it was because no pose reached the grasp, and then the approach failed.
         return "no base pose" if (record.get("base") or {}).get("failure") else "unreachable before the grasp"

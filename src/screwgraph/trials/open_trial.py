@@ -156,7 +156,9 @@ def run_trial(config: TrialConfig = TrialConfig(),
                                       bar=grasp if config.grasp_source == "view" else None)
             second_stance = plan.record
             if plan.moved_desc is not None:
-                back = ReturnAndRelease(world.robot, controller.kinematics, controller.setpoints, config.controller)
+                back = ReturnAndRelease(world.robot, controller.kinematics, controller.setpoints, config.controller,
+                                        open_width_m=None if controller.grasp_tilt is None
+                                        else controller.grasp_tilt.open_width_m)
                 while not back.finished:
                     q_prev = back.q_cmd
                     back.cycle()
@@ -181,7 +183,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
         if scorer.truth_known:
             opened, opened_final = scorer.opened, world.front_opening(front)
         else:
-            opened, opened_final = estimated_opening(estimate, stances[0][0].T_world_grasp0, scorer.poses_world)
+            opened, opened_final = estimated_opening(estimate, stances[-1][0].T_world_grasp0, scorer.poses_world)
         notes = ["the handle site's z axis pointed into the part; used its frame turned by 180 deg about x"] \
             if world.handle_flipped(front) else []
         if scorer.truth_known and world.front_joint_type(front) is JointType.REVOLUTE \

@@ -16,16 +16,20 @@ joint. So, once per trial:
 
 1. :func:`plan_second_stance`: the estimate becomes the guess (:func:`estimate_guess`: its twist, with its
    covariance plus the default prior's), and the base placement is asked where to stand for it, from the
-   grasp at the start of the opening (the part will be carried back there). With the bar seen, a flap's
+   grasp at the start of the opening (the part will be carried back there). Not done when the estimate
+   says the part has already opened to the target (``target_rad`` or ``target_m``: the robot's own
+   measure; standing again would close it first). With the bar seen, a flap's
    grasp turned against the estimated opening is offered beside the straight one
    (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`): the tilt that loses where a prior is wrong
    (``TrialConfig.tilt_flaps``, off by default) is safe with the joint measured. Not worth it (and not done)
    without a moving estimate, when no pose keeps the estimate's path inside, or when the best pose is the
-   one the robot stands at;
+   one the robot stands at, with the same straight grasp;
 2. the trial carries the part back and lets go
    (:class:`~screwgraph.control.return_and_release.ReturnAndRelease`), the platform moves (the world is
    rebuilt with the parts as they are), and a new controller grasps the handle where the encoders say it
    is now (:func:`handle_after_release`) and opens with a fresh estimator whose prior is the estimate.
+   The trial is then scored on the second stance alone (the part was closed again), with its own
+   ``time_limit_s``.
 """
 
 from __future__ import annotations
@@ -93,9 +97,13 @@ def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=N
     guess = estimate_guess(estimate)
     if guess is None:
         return SecondStance(None, None, None, {"reason": "no moving estimate to stand for"})
-    record = {"estimate_type": guess.joint_type.value,
-              "estimate_opened": float(estimate.thetas[-1]) if estimate.thetas.size else 0.0,
+    opened = float(np.max(estimate.thetas)) if estimate.thetas.size else 0.0
+    record = {"estimate_type": guess.joint_type.value, "estimate_opened": opened,
               "estimate_measurements": int(estimate.n_measurements)}
+    goal = config.target_rad if guess.joint_type is JointType.REVOLUTE else config.target_m
+    if opened >= goal:
+        # Done by the robot's own measure: standing again would close the part and open it again.
+        return SecondStance(None, guess, None, {**record, "reason": "the estimate says the part opened to the target"})
     moved, base, tilt = choose_stance(desc, T_world_handle, guess, config, bar)
     record["base"] = base
     label = f"prior ({guess.joint_type.value})"
@@ -106,6 +114,6 @@ def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=N
     here = np.array(desc.robot_base_position_world_m, dtype=float)
     there = np.array(moved.robot_base_position_world_m, dtype=float)
     turn = abs((float(moved.robot_base_yaw_deg) - float(desc.robot_base_yaw_deg) + 180.0) % 360.0 - 180.0)
-    if np.linalg.norm(there - here) < MIN_MOVE_M and turn < MIN_TURN_DEG:
+    if np.linalg.norm(there - here) < MIN_MOVE_M and turn < MIN_TURN_DEG and tilt is None:
         return SecondStance(None, guess, None, {**record, "reason": "the best pose for the estimate is where it stands"})
     return SecondStance(moved, guess, tilt, {**record, "reason": None})

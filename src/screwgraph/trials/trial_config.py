@@ -81,7 +81,8 @@ class TrialConfig:
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
-        time_limit_s: simulated time before the trial is called a ``timeout``.
+        time_limit_s: simulated time of the opening (from the approach on) before the trial is called a
+            ``timeout``; a second stance (``stand_again``) gets it afresh.
         target_rad: opening a hinged front must reach.
         target_m, target_travel_fraction: a sliding front must reach ``min(target_m, fraction x travel)``.
         noise_angle_deg: tilt of a ``noisy`` prior.

@@ -86,9 +86,11 @@ class TrialScorer:
         return q
 
     def rebind(self, world: SimWorld) -> None:
-        """Go on scoring in ``world`` (the platform moved, the parts as they were): the counts and the
-        largest opening carry on; the grasp is watched afresh from the next grasp."""
+        """Go on scoring in ``world`` (the platform moved, the parts as they were) for a second stance: the
+        violation counts carry on; the opening is scored afresh (the part was carried back closed: what
+        counts is what the second stance opens), and the grasp is watched afresh from the next grasp."""
         self.world, self._distance0, self._off_since = world, None, None
+        self.opened, self.poses_world = 0.0, []
 
     def _watch_grasp(self, t: float) -> None:
         check = self.world.grasp_check(self.front)

@@ -97,24 +97,29 @@ class SimWorld:
         """A new world of ``desc`` (the same scene with the robot's base elsewhere), its clock carried on.
 
         The arm starts at home with the gripper open; the parts closed or, with ``keep_parts``, where and
-        as they move now (every joint that is not the robot's, by name); this world is closed. It is how a
+        as they move now (every joint that is not the robot's); this world is closed. It is how a
         mobile base's move is simulated: the drive itself is not.
         """
         moved = SimWorld(desc, **self._settings)
         moved.data.time = self.data.time
         if keep_parts:
+            # The same scene but for the platform's pose: its joints come in the same order (an object's joints
+            # may be unnamed, so they are matched by index, their names and types checked).
+            if moved.model.njnt != self.model.njnt:
+                raise InputError(f"the moved scene has {moved.model.njnt} joints, this one {self.model.njnt}: "
+                                 "only the robot's base may differ when the parts' state is carried over")
             for j in range(self.model.njnt):
                 name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) or ""
+                if name != (mujoco.mj_id2name(moved.model, mujoco.mjtObj.mjOBJ_JOINT, j) or "") \
+                        or self.model.jnt_type[j] != moved.model.jnt_type[j]:
+                    raise InputError(f"joint #{j} ({name or 'unnamed'}) differs in the moved scene: only the robot's "
+                                     "base may differ when the parts' state is carried over")
                 if name.startswith(ROBOT_PREFIX):
                     continue
-                k = mujoco.mj_name2id(moved.model, mujoco.mjtObj.mjOBJ_JOINT, name) if name else -1
-                if k < 0:
-                    raise InputError(f"the moved scene has no joint {name!r} to carry the part's state to")
-                n_q = _QPOS_SIZE[int(self.model.jnt_type[j])]
-                n_v = _DOF_SIZE[int(self.model.jnt_type[j])]
-                a, b = self.model.jnt_qposadr[j], moved.model.jnt_qposadr[k]
+                n_q, n_v = _QPOS_SIZE[int(self.model.jnt_type[j])], _DOF_SIZE[int(self.model.jnt_type[j])]
+                a, b = self.model.jnt_qposadr[j], moved.model.jnt_qposadr[j]
                 moved.data.qpos[b:b + n_q] = self.data.qpos[a:a + n_q]
-                a, b = self.model.jnt_dofadr[j], moved.model.jnt_dofadr[k]
+                a, b = self.model.jnt_dofadr[j], moved.model.jnt_dofadr[j]
                 moved.data.qvel[b:b + n_v] = self.data.qvel[a:a + n_v]
             mujoco.mj_forward(moved.model, moved.data)
         self.close()
