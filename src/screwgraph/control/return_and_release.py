@@ -77,15 +77,19 @@ class ReturnAndRelease:
         self.phase, self._phase_t0, self._index = phase, self.robot.time_s(), 0
         self.events.append((self._phase_t0, phase))
 
+    def _replay(self, path: list[np.ndarray], then: str) -> None:
+        """The phase's next set point of ``path``, or, past its last, phase ``then``."""
+        if self._index < len(path):
+            self.q_cmd = path[self._index]
+            self._index += 1
+        else:
+            self._enter(then)
+
     def cycle(self) -> None:
         """One control cycle: the next set point, then ``1 / control_rate_hz`` s on the robot."""
         t, c = self.robot.time_s(), self.config
         if self.phase == "return":
-            if self._index < len(self._way_back):
-                self.q_cmd = self._way_back[self._index]
-                self._index += 1
-            else:
-                self._enter("hold")
+            self._replay(self._way_back, "hold")
         elif self.phase == "hold" and t - self._phase_t0 >= self.hold_s:
             self.T_world_grasp_released = self.kinematics.T_world_grasp(np.asarray(self.robot.joint_positions()))
             self.robot.set_gripper(False, open_width_m=self.open_width_m)
@@ -94,11 +98,7 @@ class ReturnAndRelease:
             self.robot.set_stiffness(np.asarray(c.approach_stiffness_nm_rad))
             self._enter("back_off" if self._way_off else "done")
         elif self.phase == "back_off":
-            if self._index < len(self._way_off):
-                self.q_cmd = self._way_off[self._index]
-                self._index += 1
-            else:
-                self._enter("done")
+            self._replay(self._way_off, "done")
         if not self.finished:
             self.robot.command_joint_positions(self.q_cmd)
         self.robot.step(c.dt_s)

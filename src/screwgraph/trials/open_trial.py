@@ -110,6 +110,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
         truth = world.front_truth(front) if world.front_joint_type(front) is not None else None
         T_world_handle = world.handle_pose_world(front)
         t_trial0, observation, camera_step, grasp_record = world.robot.time_s(), None, None, None
+        frames = _Frames(on_frame, config.frame_every, t_trial0)
         if on_frame is not None:
             on_frame(world, 0.0)
         if config.prior == "network" or config.grasp_source == "view":
@@ -136,13 +137,11 @@ def run_trial(config: TrialConfig = TrialConfig(),
             world, base_record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config,
                                                               bar=grasp if config.grasp_source == "view"
                                                               and config.tilt_flaps else None)
-            if on_frame is not None:
-                on_frame(world, world.robot.time_s() - t_trial0)
+            frames.now(world)
         estimator = _estimator(config, guess)
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
                                        estimator, guess, config.controller, grasp_tilt=tilt)
         scorer = TrialScorer(world, front, config)
-        frames = _Frames(on_frame, config.frame_every, t_trial0)
         _open(world, controller, scorer, config, frames)
         T_world_handle_start = T_world_handle
         stances = [(controller, estimator)]

@@ -4,7 +4,7 @@ where the estimated path is reachable.
 Usage (inside :func:`~screwgraph.trials.open_trial.run_trial`, with ``TrialConfig.base == 'mobile'`` and
 ``TrialConfig.stand_again``)::
 
-    plan = plan_second_stance(world.desc, controller, estimator, T_world_handle, config)
+    plan = plan_second_stance(world.desc, estimator.estimate(), T_world_handle, config, bar=grasp)
     if plan.moved_desc is not None:       # worth it: from there the estimated path is inside the workspace
         ... ReturnAndRelease, then world.moved_to(plan.moved_desc, keep_parts=True) ...
 
