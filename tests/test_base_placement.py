@@ -175,38 +175,64 @@ def _posed_arms(seed: int):
         yield kinematics, model, data, q, rng
 
 
-def test_the_lowest_point_of_the_arm_bounds_every_geom_from_below():
+def _solid_samples(model, data, g, rng, n=6000) -> np.ndarray:
+    """Points inside geom ``g`` (a capsule: its segment's ends and points along it, each moved by up to its
+    radius in a random direction; a box: its corners and points filling it), in the model's frame."""
+    size = model.geom_size[g]
+    if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        u = rng.normal(size=(n, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        t = np.concatenate([np.full(n // 3, -1.0), np.full(n // 3, 1.0), rng.uniform(-1.0, 1.0, n - 2 * (n // 3))])
+        points = np.column_stack([np.zeros((n, 2)), t * size[1]]) + size[0] * u
+    else:
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+        points = np.vstack([signs, rng.uniform(-1.0, 1.0, (n, 3))]) * size[:3]
+    return data.geom_xpos[g] + points @ data.geom_xmat[g].reshape(3, 3).T
+
+
+def test_the_lowest_point_of_the_arm_is_its_lowest_surface_point():
     for kinematics, model, data, q, rng in _posed_arms(3):
         lowest = kinematics.lowest_point_world_m(q)
         surface = []
-        for g in range(1, model.ngeom):  # the capsules' and boxes' surfaces, sampled
-            radius, half_length = model.geom_size[g][:2]
-            u = rng.uniform(-1.0, 1.0, (4000, 3))
-            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
-                ring = u[:, :2] / np.linalg.norm(u[:, :2], axis=1, keepdims=True) * radius
-                points = np.column_stack([ring, u[:, 2] * (half_length + radius)])
-            else:
-                points = u * model.geom_size[g]
-            world = (data.geom_xpos[g] + points @ data.geom_xmat[g].reshape(3, 3).T) @ kinematics.T_world_base[:3, :3].T
+        for g in range(1, model.ngeom):
+            world = _solid_samples(model, data, g, rng) @ kinematics.T_world_base[:3, :3].T
             surface.append(world[:, 2].min() + kinematics.T_world_base[2, 3])
         assert lowest <= min(surface) + 1e-9  # a bound from below ...
-        assert lowest >= min(surface) - 0.03  # ... and a close one
+        assert lowest >= min(surface) - 2e-3  # ... and the surface's own (the capsules exactly, not their boxes)
 
 
-def test_the_plane_clearance_of_the_arm_bounds_every_geom_from_the_planes_side():
+def test_the_plane_clearance_of_the_arm_is_its_nearest_surface_point_to_the_plane():
     for kinematics, model, data, q, rng in _posed_arms(4):
         normal = rng.normal(size=3)
         normal /= np.linalg.norm(normal)
         point = np.array([1.0, 2.0, 0.8]) + rng.uniform(-0.5, 0.5, 3)
         clearance = kinematics.plane_clearance_m(q, point, normal)
         distances = []
-        for g in range(1, model.ngeom):  # points filling each geom's box (a capsule lies inside its box)
-            points = rng.uniform(-1.0, 1.0, (4000, 3)) * model.geom_aabb[g, 3:] + model.geom_aabb[g, :3]
-            base = data.geom_xpos[g] + points @ data.geom_xmat[g].reshape(3, 3).T
+        for g in range(1, model.ngeom):
+            base = _solid_samples(model, data, g, rng)
             world = base @ kinematics.T_world_base[:3, :3].T + kinematics.T_world_base[:3, 3]
             distances.append(((world - point) @ normal).min())
         assert clearance <= min(distances) + 1e-9  # a bound ...
-        assert clearance >= min(distances) - 0.01  # ... and a tight one (the box's corners are sampled closely)
+        assert clearance >= min(distances) - 2e-3  # ... and the surface's own
+
+
+def test_the_support_point_of_other_shapes_is_exact_or_their_boxes_corner():
+    """A sphere's and a cylinder's support points are on their surfaces; an ellipsoid (not modelled) falls
+    back on its bounding box's corner, which lies outside it."""
+    from screwgraph.control.robot_kinematics import box_corners_against, support_points_against
+
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody><body euler="20 35 50">
+        <geom type="sphere" size="0.1"/><geom type="cylinder" size="0.1 0.2" pos="1 0 0"/>
+        <geom type="ellipsoid" size="0.1 0.2 0.3" pos="2 0 0"/></body></worldbody></mujoco>""")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    up = np.array([0.0, 0.0, 1.0])
+    low = support_points_against(model, data, up, np.arange(3))
+    assert low[0][2] == pytest.approx(data.geom_xpos[0][2] - 0.1)
+    axis = data.geom_xmat[1].reshape(3, 3)[:, 2]
+    rim = 0.2 * abs(axis[2]) + 0.1 * math.sqrt(1.0 - axis[2] ** 2)  # the end face's rim, the lowest
+    assert low[1][2] == pytest.approx(data.geom_xpos[1][2] - rim)
+    np.testing.assert_allclose(low[2], box_corners_against(model, data, up, np.array([2]))[0])
 
 
 def test_the_base_pose_keeps_the_approach_from_home_in_front_of_the_handles_plane():

@@ -608,10 +608,10 @@ def test_a_grasp_that_moved_before_the_stall_is_probed_onwards_first_and_back_la
 # --- the floor as an IK limit ------------------------------------------------------------------------------
 
 
-def test_floor_limit_rows_are_the_height_rates_of_the_lowest_corners():
-    """Each row of G dq <= h is minus the rate of a geom's lowest bounding-box corner height, checked against
-    central differences of the heights (a corner that switches under the step would break the check, so
-    the steps are small)."""
+def test_floor_limit_rows_are_the_height_rates_of_the_lowest_points():
+    """Each row of G dq <= h is minus the rate of a geom's lowest surface point's height, checked against
+    central differences of the heights (a box corner that switches under the step would break the check,
+    so the steps are small)."""
     from screwgraph.control.floor_limit import FloorLimit
 
     kinematics = RobotKinematics(base_pose_world((0.4, -0.2, 0.02), 0.6))
@@ -634,7 +634,8 @@ def test_floor_limit_rows_are_the_height_rates_of_the_lowest_corners():
             rates[:, i] = (heights[0] - heights[1]) / (2 * eps)
         # Rows for the geoms whose height the joints change (not the fixed base, nor link 1 turning about z).
         moving = np.flatnonzero(np.linalg.norm(rates, axis=1) > 1e-6)
-        assert [kinematics.model.geom(g).name for g in moving][:2] == ["link2_geom", "link3_geom"]
+        names = [kinematics.model.geom(g).name for g in moving]
+        assert "base_geom" not in names and "link1_geom" not in names and "link7_geom" in names
         assert G.shape == (len(moving), 7)
         np.testing.assert_allclose(-G, rates[moving], atol=1e-5)
         np.testing.assert_allclose(h, limit.gain * (height[moving] - 0.02))
@@ -642,13 +643,13 @@ def test_floor_limit_rows_are_the_height_rates_of_the_lowest_corners():
 
 
 def test_ik_keeps_the_arm_above_the_floor_on_its_way_to_a_target_at_the_floor():
-    """A TCP target 6 cm above the floor, 0.7 m in front of a base 2 cm up: without the limit the wrist
+    """A TCP target 4 cm above the floor, 0.7 m in front of a base 2 cm up: without the limit the wrist
     sinks below the floor; with it every moving geom stays above it, at the clearance to within the
-    linearised bound's 2 mm (a corner's height is not linear in the joint angles)."""
+    linearised bound's 2 mm (a surface point's height is not linear in the joint angles)."""
     kinematics = RobotKinematics(base_pose_world((0.0, 0.0, 0.02)))
     T_target = np.eye(4)
     T_target[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # approach along +x
-    T_target[:3, 3] = [0.7, 0.0, 0.06]
+    T_target[:3, 3] = [0.7, 0.0, 0.04]
     lowest = {}
     for clearance in (None, 0.02):
         ik = DifferentialIK(kinematics, IKConfig(floor_clearance_m=clearance))

@@ -135,17 +135,57 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_none
     assert [abs(t.angle_rad) for t in large] == pytest.approx([math.radians(60.0)])  # 180, 120, 60 deg: capped
 
 
-def test_a_vertical_bar_on_a_bottom_flap_is_turned_about_the_closing_axis_by_at_most_21_deg():
-    T = _horizontal_bar((2.0, 0.0, 0.4))
+def _vertical_bar(T: np.ndarray) -> np.ndarray:
     vertical_bar = T.copy()
     vertical_bar[:3, :2] = np.column_stack([T[:3, 1], -T[:3, 0]])  # the same face, the bar upright
+    return vertical_bar
+
+
+def test_a_vertical_bar_on_a_bottom_flap_is_turned_about_the_closing_axis_by_at_most_21_deg():
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    vertical_bar = _vertical_bar(T)
     tilts = grasp_tilts(vertical_bar, _bottom_flap(T), JointType.REVOLUTE, math.radians(60.0), 0.02, 0.046)
     # 60 and 40 deg are capped at 20.9 deg; a third of 60 (20 deg) is within 2 deg of it and not offered.
-    assert [t.axis for t in tilts] == [ACROSS]
-    assert [abs(t.angle_rad) for t in tilts] == pytest.approx([max_tilt_across_rad(0.02, 0.005)])
-    assert all(t.open_width_m == GRIPPER_STROKE_M for t in tilts)
-    approach = grasp_candidates(vertical_bar, tilts[0])[0][:3, 2]
+    across = [t for t in tilts if not t.yaw]
+    assert [t.axis for t in across] == [ACROSS]
+    assert [abs(t.angle_rad) for t in across] == pytest.approx([max_tilt_across_rad(0.02, 0.005)])
+    assert all(t.open_width_m == GRIPPER_STROKE_M for t in across)
+    approach = grasp_candidates(vertical_bar, across[0])[0][:3, 2]
     assert approach[2] < -0.3  # from above, as for a horizontal bar
+
+
+def test_a_vertical_bar_on_a_flap_is_also_grasped_turned_about_the_bar_towards_the_hinge_both_ways():
+    T = _horizontal_bar((2.0, 0.0, 0.4))
+    vertical_bar = _vertical_bar(T)
+    flap = _bottom_flap(T)
+    tilts = grasp_tilts(vertical_bar, flap, JointType.REVOLUTE, math.radians(60.0), 0.02, 0.055)
+    yaws = [t for t in tilts if t.yaw]
+    assert tilts[:2] == tuple(yaws)  # the most turned first
+    assert sorted(t.angle_rad for t in yaws) == pytest.approx([-math.radians(60.0), math.radians(60.0)])
+    assert all(t.axis == BAR for t in yaws)
+    hinge = flap[:3] / np.linalg.norm(flap[:3])
+    for tilt in yaws:
+        T_grasp = grasp_candidates(vertical_bar, tilt)[0]
+        approach = T_grasp[:3, 2]
+        assert approach[2] == pytest.approx(0.0, abs=1e-12)  # level: neither from above nor from below
+        assert abs(approach @ hinge) == pytest.approx(math.sin(math.radians(60.0)))  # partly along the hinge
+        # The part's turn, seen from the gripper, is sin(60 deg) about the approach axis (the wrist's roll):
+        # turned 60 deg with the part, the wrist 0.2 m behind the TCP drops by cos(60 deg) of the straight's.
+        R_open = gtsam.Rot3.Expmap(flap[:3] * math.radians(60.0)).matrix()
+        drop = (R_open @ approach)[2] * 0.2
+        straight_drop = (R_open @ grasp_candidates(vertical_bar)[0][:3, 2])[2] * 0.2
+        assert drop == pytest.approx(0.5 * straight_drop)
+        # The gripper's own boxes stay the face margin or more in front of the face (0.055 m behind the bar).
+        corners = _gripper_corners_in_tcp(tilt.open_width_m) @ T_grasp[:3, :3].T
+        in_front = corners @ vertical_bar[:3, 2] + 0.055
+        assert in_front.min() >= 0.003 - 1e-9
+    # A horizontal bar on a flap has its hinge along the bar: no such grasp.
+    assert not any(t.yaw for t in grasp_tilts(T, flap, JointType.REVOLUTE, math.radians(60.0), 0.018, 0.046))
+    # Off in the configuration, or no room for the fingers beside the bar on a shallow standoff: none.
+    assert not any(t.yaw for t in grasp_tilts(vertical_bar, flap, JointType.REVOLUTE, math.radians(60.0), 0.02,
+                                               0.055, GraspTiltConfig(across_yaw_deg=())))
+    assert not any(t.yaw for t in grasp_tilts(vertical_bar, flap, JointType.REVOLUTE, math.radians(60.0), 0.02,
+                                               0.04))
 
 
 def test_no_tilt_for_doors_drawers_a_slanted_hinge_or_an_unseen_bar():
@@ -168,7 +208,9 @@ def test_no_tilt_for_doors_drawers_a_slanted_hinge_or_an_unseen_bar():
 
 @pytest.mark.parametrize("field, value", [("fractions", (-0.1,)), ("fractions", ()), ("fractions", ("a",)),
                                           ("fractions", 0.5), ("max_tilt_deg", 90.0), ("max_tilt_deg", "45"),
-                                          ("face_margin_m", float("nan")), ("bar_clearance_m", None)])
+                                          ("face_margin_m", float("nan")), ("bar_clearance_m", None),
+                                          ("across_yaw_deg", (90.0,)), ("across_yaw_deg", 60.0),
+                                          ("across_yaw_deg", (True,))])
 def test_bad_tilt_settings_are_refused(field, value):
     with pytest.raises(InputError, match=f"GraspTiltConfig.{field} must be"):
         GraspTiltConfig(**{field: value})

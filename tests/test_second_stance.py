@@ -177,21 +177,37 @@ def test_the_handle_moves_with_the_grasp_from_the_encoders():
                                atol=1e-12)
 
 
-def test_no_second_stance_without_a_moving_estimate_or_once_the_estimate_reached_the_target():
+def test_no_second_stance_without_a_moving_estimate_or_once_the_estimate_is_past_the_target(monkeypatch):
+    from screwgraph.trials import restand_step
     from screwgraph.trials.trial_config import TrialConfig
 
     config = TrialConfig(base="mobile")
     plan = plan_second_stance(None, None, np.eye(4), config)
     assert plan.moved_desc is None and plan.record["reason"] == "no moving estimate to stand for"
-    # Past the target by the robot's own measure: standing again would close the part first. (desc is never
-    # looked at: the decision comes before the base placement.)
-    done = _Estimate(JointType.REVOLUTE, [0, 0, 1.0, 0.5, 0, 0], thetas=(0.0, 0.5, config.target_rad + 0.01))
+    # Past the target and its margin by the robot's own measure: standing again would close the part first.
+    # (desc is never looked at: the decision comes before the base placement.)
+    past = (1.0 + restand_step.DONE_MARGIN) * config.target_rad + 0.01
+    done = _Estimate(JointType.REVOLUTE, [0, 0, 1.0, 0.5, 0, 0], thetas=(0.0, 0.5, past))
     plan = plan_second_stance(None, done, np.eye(4), config)
-    assert plan.moved_desc is None and plan.record["reason"] == "the estimate says the part opened to the target"
-    assert plan.record["estimate_opened"] == pytest.approx(config.target_rad + 0.01)
-    slid = _Estimate(JointType.PRISMATIC, [0, 0, 0, 1.0, 0, 0], thetas=(0.0, config.target_m))
+    assert plan.moved_desc is None and plan.record["reason"] == "the estimate says the part opened past the target"
+    assert plan.record["estimate_opened"] == pytest.approx(past)
+    slid = _Estimate(JointType.PRISMATIC, [0, 0, 0, 1.0, 0, 0],
+                     thetas=(0.0, (1.0 + restand_step.DONE_MARGIN) * config.target_m))
     assert plan_second_stance(None, slid, np.eye(4), config).record["reason"] == \
-        "the estimate says the part opened to the target"
+        "the estimate says the part opened past the target"
+    # Within the margin (the estimate overshoots the true opening by a few degrees): the base placement is
+    # asked, here a stand-in that finds no pose.
+    asked = []
+
+    def no_pose(desc, T, guess, cfg, bar):
+        asked.append(guess.joint_type)
+        return None, {"failure": "stand-in"}, None
+
+    monkeypatch.setattr(restand_step, "choose_stance", no_pose)
+    near = _Estimate(JointType.REVOLUTE, [0, 0, 1.0, 0.5, 0, 0], thetas=(0.0, config.target_rad + 0.02))
+    plan = plan_second_stance(None, near, np.eye(4), config)
+    assert asked == [JointType.REVOLUTE]
+    assert plan.moved_desc is None and plan.record["reason"] == "no base pose reaches the grasp: stand-in"
 
 
 def test_stand_again_is_a_bool_and_its_flag_needs_the_mobile_base(capsys):

@@ -59,7 +59,7 @@ class IKConfig:
         limit_gain: mink's ConfigurationLimit gain (fraction of the distance to a bound crossed per step).
         damping: Levenberg-Marquardt damping ``mu`` of the QP (keeps steps bounded near singularities).
         floor_clearance_m: the height above the world's z = 0 (the floor) that the arm's moving geoms keep
-            (their bounding boxes); None: no floor. A step from a configuration already below it (a start
+            (their surfaces, the links' capsules exactly); None: no floor. A step from a configuration already below it (a start
             the caller put there) runs without the floor.
     """
 

@@ -5,8 +5,10 @@ Usage::
     limit = FloorLimit(kinematics.model, kinematics.T_world_base, clearance_m=0.02)
     mink.solve_ik(configuration, tasks, dt, "daqp", limits=[..., limit])
 
-Each moving geom's lowest point is the lowest corner of its bounding box (MuJoCo's ``geom_aabb``, turned
-with the geom) along the world's up direction; for the geoms whose lowest point lies within
+Each moving geom's lowest point is the lowest point of its surface along the world's up direction (exact
+for the iiwa's capsules and the gripper's boxes:
+:func:`~screwgraph.control.robot_kinematics.support_points_against`; before, the lowest corner of its
+bounding box, which lay up to 4 cm below a link's capsule); for the geoms whose lowest point lies within
 ``detection_m`` of the clearance height, one row of ``G dq <= h`` keeps it from sinking below it:
 
     -(u^T J_p(q)) dq <= gain (z(q) - clearance)
@@ -29,7 +31,7 @@ import mujoco
 import numpy as np
 from mink.limits import Constraint
 
-from screwgraph.control.robot_kinematics import box_corners_against
+from screwgraph.control.robot_kinematics import support_points_against
 from screwgraph.errors import InputError
 
 #: Geoms whose height rate (per rad) is below this cannot be moved off the floor by the joints.
@@ -64,8 +66,8 @@ class FloorLimit(mink.Limit):
         self._jacp = np.zeros((3, model.nv))
 
     def lowest_points(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Each geom's lowest bounding-box corner in the base frame (n, 3) and its height above the floor (n,)."""
-        corner = box_corners_against(self.model, data, self.up_base, self._geoms)
+        """Each geom's lowest surface point in the base frame (n, 3) and its height above the floor (n,)."""
+        corner = support_points_against(self.model, data, self.up_base, self._geoms)
         return corner, corner @ self.up_base + self.base_height_m
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> Constraint:

@@ -29,7 +29,9 @@ The turn is about the handle's axis that the hinge runs along:
 * **the closing axis** (y; a vertical bar on a flap). The pads stay parallel to the bar, but the bar
   crosses the fingers diagonally, and nearer the housing the more they turn: the tilt is capped where
   the bar passes ``housing_clearance_m`` beside the housing's corner (:func:`max_tilt_across_rad`:
-  21 deg for a 2 cm bar; it touches at 28 deg). The gripper opens fully.
+  21 deg for a 2 cm bar; it touches at 28 deg). The gripper opens fully. Such a bar is also offered
+  turned about itself by ``across_yaw_deg`` either way (a yaw for a vertical bar): the approach then runs
+  partly along the hinge, the part's turn is partly the wrist's roll, and the wrist drops less.
 
 The bar's width and its depth in front of the face come from the view
 (:class:`~screwgraph.perception.handle_grasp.HandleGrasp`). Whether a tilt is used is decided by the base
@@ -84,6 +86,12 @@ class GraspTiltConfig:
     #: A bar crossing the fingers (a tilt about the closing axis) passes this far beside the housing. The
     #: bar cannot be off along itself, only across the fingers, where the pads centre it as they close.
     housing_clearance_m: float = 0.005
+    #: A bar across the hinge (a vertical bar on a flap) is also grasped turned *about the bar* by these
+    #: angles, either way (:data:`YAW`), so that the approach runs partly along the hinge: the part's turn
+    #: about the approach axis is the wrist's roll, and only ``cos(yaw)`` of the drop (or rise) of the wrist
+    #: under (over) the handle is left. The tilt about the closing axis is capped at 21 deg by the housing;
+    #: at 60 deg about the bar the housing's corner stays 2.1 cm in front of a face 5.5 cm behind the bar.
+    across_yaw_deg: tuple[float, ...] = (60.0,)
 
     def __post_init__(self):
         fractions = self.fractions if isinstance(self.fractions, (tuple, list)) else ()
@@ -96,6 +104,10 @@ class GraspTiltConfig:
                 raise InputError(f"GraspTiltConfig.{name} must be a finite number >= 0, got {value!r}")
         if self.max_tilt_deg >= 90.0:
             raise InputError(f"GraspTiltConfig.max_tilt_deg must be below 90, got {self.max_tilt_deg!r}")
+        yaws = self.across_yaw_deg if isinstance(self.across_yaw_deg, (tuple, list)) else None
+        if yaws is None or not all(_is_number(y) and math.isfinite(y) and 0.0 < y < 90.0 for y in yaws):
+            raise InputError("GraspTiltConfig.across_yaw_deg must be a tuple of angles in (0, 90) deg, "
+                             f"got {self.across_yaw_deg!r}")
 
 
 def _is_number(value) -> bool:
@@ -120,9 +132,15 @@ class GraspTilt:
         u = np.asarray(T_world_handle, dtype=float)[:3, self.axis]
         return gtsam.Rot3.AxisAngle(gtsam.Point3(*u), float(self.angle_rad)).matrix()
 
+    #: Turned about the bar to bring the approach along a hinge that runs across the bar (``across_yaw_deg``),
+    #: rather than against the opening.
+    yaw: bool = False
+
     def summary(self) -> str:
         about = "the bar" if self.axis == BAR else "the closing axis"
-        return f"grasp tilted {math.degrees(self.angle_rad):+.0f} deg about {about}, gripper opened {100 * self.open_width_m:.1f} cm"
+        why = " (the approach along the hinge)" if self.yaw else ""
+        return (f"grasp tilted {math.degrees(self.angle_rad):+.0f} deg about {about}{why}, gripper opened "
+                f"{100 * self.open_width_m:.1f} cm")
 
 
 def pad_reach_m(tilt_rad: float, open_width_m: float, axis: int = BAR) -> float:
@@ -210,4 +228,12 @@ def grasp_tilts(T_world_handle: np.ndarray, twist_world, joint_type: JointType |
         if config.from_above_only and (tilt.rotation_world(T) @ -T[:3, 2])[2] >= -T[2, 2] - 1e-9:
             continue  # it would come from below (a top flap's)
         tilts.append(tilt)
-    return tuple(tilts)
+    if axis == ACROSS:
+        # Turned about the bar, towards the hinge either way: level, so never from below.
+        for yaw in sorted({math.radians(float(y)) for y in config.across_yaw_deg}, reverse=True):
+            width = open_width_for_tilt(yaw, bar_depth_m, config.face_margin_m)
+            if width < bar_width_m + 2.0 * config.bar_clearance_m:
+                continue
+            tilts.extend(GraspTilt(angle_rad=sign * yaw, open_width_m=float(width), axis=BAR, yaw=True)
+                         for sign in (1.0, -1.0))
+    return tuple(sorted(tilts, key=lambda t: abs(t.angle_rad), reverse=True))

@@ -71,6 +71,40 @@ def box_corners_against(model: mujoco.MjModel, data: mujoco.MjData, direction: n
     return centre + np.einsum("nij,nj->ni", R, np.sign(against) * model.geom_aabb[geoms, 3:])
 
 
+def support_points_against(model: mujoco.MjModel, data: mujoco.MjData, direction: np.ndarray,
+                           geoms: np.ndarray) -> np.ndarray:
+    """Each of ``geoms``' surface points that lies farthest against the unit ``direction`` (n, 3), all in the
+    model's frame, from ``data``'s kinematics: exact for capsules, spheres, cylinders and boxes (the iiwa's
+    links are capsules, the gripper boxes), the turned bounding box's corner (:func:`box_corners_against`)
+    for any other shape. The lowest points for the up direction.
+
+    Why not the bounding box for all: a capsule's box sticks out past it by up to ``(sqrt(3) - 1) r``
+    along a diagonal: for the forearm and wrist (r = 6 cm) the box's corner lay 2-4 cm below the capsule
+    with the wrist near the floor, which is the reach a low bottom flap needs (docs/simulation.md).
+    """
+    geoms = np.asarray(geoms, dtype=int)
+    points = box_corners_against(model, data, direction, geoms)
+    R = data.geom_xmat[geoms].reshape(-1, 3, 3)
+    d = np.einsum("nji,j->ni", R, np.asarray(direction, dtype=float))  # the direction in each geom's frame
+    size, kind = model.geom_size[geoms], model.geom_type[geoms]
+    local = np.full((len(geoms), 3), np.nan)
+    capsule, sphere = kind == mujoco.mjtGeom.mjGEOM_CAPSULE, kind == mujoco.mjtGeom.mjGEOM_SPHERE
+    cylinder, box = kind == mujoco.mjtGeom.mjGEOM_CYLINDER, kind == mujoco.mjtGeom.mjGEOM_BOX
+    # A capsule: the end of its segment against the direction, then its radius; a sphere: its radius.
+    local[capsule] = -size[capsule, :1] * d[capsule]
+    local[capsule, 2] -= np.sign(d[capsule, 2]) * size[capsule, 1]
+    local[sphere] = -size[sphere, :1] * d[sphere]
+    # A cylinder: the rim of the end face against the direction.
+    radial = d[cylinder, :2]
+    norm = np.linalg.norm(radial, axis=1, keepdims=True)
+    local[cylinder, :2] = -size[cylinder, :1] * np.divide(radial, norm, out=np.zeros_like(radial), where=norm > 1e-12)
+    local[cylinder, 2] = -np.sign(d[cylinder, 2]) * size[cylinder, 1]
+    local[box] = -np.sign(d[box]) * size[box]
+    exact = capsule | sphere | cylinder | box
+    points[exact] = data.geom_xpos[geoms[exact]] + np.einsum("nij,nj->ni", R[exact], local[exact])
+    return points
+
+
 class RobotKinematics:
     """Forward kinematics of the iiwa's TCP (site ``grasp``) in the world frame.
 
@@ -103,16 +137,17 @@ class RobotKinematics:
 
     def lowest_point_world_m(self, q_rad: np.ndarray) -> float:
         """The height of the arm's lowest point above the world's z = 0 (its links, gripper and pads; the
-        fixed base left out), from each geom's bounding box: what must stay clear of the floor."""
+        fixed base left out), from each geom's surface: what must stay clear of the floor."""
         return self.plane_clearance_m(q_rad, np.zeros(3), np.array([0.0, 0.0, 1.0]))
 
     def plane_clearance_m(self, q_rad: np.ndarray, point_world: np.ndarray, normal_world: np.ndarray) -> float:
-        """The smallest signed distance of the arm's geoms (bounding boxes; the fixed base left out) from the
-        plane through ``point_world`` with unit ``normal_world``, positive on the normal's side."""
+        """The smallest signed distance of the arm's geoms (their surfaces: :func:`support_points_against`;
+        the fixed base left out) from the plane through ``point_world`` with unit ``normal_world``, positive
+        on the normal's side."""
         self.T_base_grasp(q_rad)
         normal = np.asarray(normal_world, dtype=float)
         n_base = self.T_world_base[:3, :3].T @ normal
-        corners = box_corners_against(self.model, self._data, n_base, np.arange(1, self.model.ngeom))
+        corners = support_points_against(self.model, self._data, n_base, np.arange(1, self.model.ngeom))
         offset = float(normal @ (np.asarray(point_world, dtype=float) - self.T_world_base[:3, 3]))
         return float(np.min(corners @ n_base - offset))
 

@@ -17,8 +17,8 @@ joint. So, once per trial:
 1. :func:`plan_second_stance`: the estimate becomes the guess (:func:`estimate_guess`: its twist, with its
    covariance plus the default prior's), and the base placement is asked where to stand for it, from the
    grasp at the start of the opening (the part will be carried back there). Not done when the estimate
-   says the part has already opened to the target (``target_rad`` or ``target_m``: the robot's own
-   measure; standing again would close it first). With the bar seen, a flap's
+   says the part has already opened past the target (``target_rad`` or ``target_m``: the robot's own
+   measure, with :data:`DONE_MARGIN` for its error; standing again would close it first). With the bar seen, a flap's
    grasp turned against the estimated opening is offered beside the straight one
    (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`): the tilt that loses where a prior is wrong
    (``TrialConfig.tilt_flaps``, off by default) is safe with the joint measured. Not worth it (and not done)
@@ -45,6 +45,13 @@ from screwgraph.trials.base_step import choose_stance
 
 #: The base must move at least this far (m) or turn this much (deg) for a second stance to be worth it.
 MIN_MOVE_M, MIN_TURN_DEG = 0.05, 5.0
+
+#: The estimate must say the part opened this much past the target (a fraction of it) to skip the second
+#: stance: the first stance's estimated opening overshot the true one by 0.7-7.5 deg (median 1.7) on the 19
+#: revolute trials of campaign seed 10 that failed unreachable, and two of them (#123, #177, estimated 61 deg
+#: at 56 and 60) were skipped with the target not reached. 10 %: 66 deg or 27.5 cm, inside the schedule's
+#: 70 deg / 0.30 m turn-back.
+DONE_MARGIN = 0.10
 
 
 @dataclass(frozen=True)
@@ -101,9 +108,9 @@ def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=N
     record = {"estimate_type": guess.joint_type.value, "estimate_opened": opened,
               "estimate_measurements": int(estimate.n_measurements)}
     goal = config.target_rad if guess.joint_type is JointType.REVOLUTE else config.target_m
-    if opened >= goal:
+    if opened >= (1.0 + DONE_MARGIN) * goal:
         # Done by the robot's own measure: standing again would close the part and open it again.
-        return SecondStance(None, guess, None, {**record, "reason": "the estimate says the part opened to the target"})
+        return SecondStance(None, guess, None, {**record, "reason": "the estimate says the part opened past the target"})
     moved, base, tilt = choose_stance(desc, T_world_handle, guess, config, bar)
     record["base"] = base
     label = f"prior ({guess.joint_type.value})"
