@@ -112,7 +112,7 @@ def test_a_bottom_flap_gets_its_grasp_turned_down_from_above_and_a_top_flap_none
     assert [abs(t.angle_rad) for t in tilts] == pytest.approx([math.radians(60.0), math.radians(40.0),
                                                                math.radians(20.0)])
     tilt = tilts[0]
-    assert tilt.axis == BAR
+    assert tilt.axis == BAR and tilt.about == "bar"
     approach = grasp_candidates(T, tilt)[0][:3, 2]
     assert approach[2] == pytest.approx(-math.sin(math.radians(60.0)))  # pointing down: from above
     assert approach[0] == pytest.approx(math.cos(math.radians(60.0)))  # ... and into the part (+x)
@@ -163,6 +163,7 @@ def test_a_vertical_bar_on_a_flap_is_also_grasped_turned_about_the_bar_towards_t
     assert tilts[:2] == tuple(yaws)  # the most turned first
     assert sorted(t.angle_rad for t in yaws) == pytest.approx([-math.radians(60.0), math.radians(60.0)])
     assert all(t.axis == BAR for t in yaws)
+    assert {t.about for t in tilts} == {"bar_towards_hinge", "closing_axis"}  # as the base record names them
     hinge = flap[:3] / np.linalg.norm(flap[:3])
     for tilt in yaws:
         T_grasp = grasp_candidates(vertical_bar, tilt)[0]

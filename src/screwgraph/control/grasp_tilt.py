@@ -87,7 +87,7 @@ class GraspTiltConfig:
     #: bar cannot be off along itself, only across the fingers, where the pads centre it as they close.
     housing_clearance_m: float = 0.005
     #: A bar across the hinge (a vertical bar on a flap) is also grasped turned *about the bar* by these
-    #: angles, either way (:data:`YAW`), so that the approach runs partly along the hinge: the part's turn
+    #: angles, either way (:attr:`GraspTilt.yaw`), so that the approach runs partly along the hinge: the part's turn
     #: about the approach axis is the wrist's roll, and only ``cos(yaw)`` of the drop (or rise) of the wrist
     #: under (over) the handle is left. The tilt about the closing axis is capped at 21 deg by the housing;
     #: at 60 deg about the bar the housing's corner stays 2.1 cm in front of a face 5.5 cm behind the bar.
@@ -135,6 +135,12 @@ class GraspTilt:
     #: Turned about the bar to bring the approach along a hinge that runs across the bar (``across_yaw_deg``),
     #: rather than against the opening.
     yaw: bool = False
+
+    @property
+    def about(self) -> str:
+        """What the grasp is turned about, as the trial's record names it: ``bar``, ``closing_axis`` or
+        ``bar_towards_hinge`` (:attr:`yaw`)."""
+        return "bar_towards_hinge" if self.yaw else ("bar" if self.axis == BAR else "closing_axis")
 
     def summary(self) -> str:
         about = "the bar" if self.axis == BAR else "the closing axis"
@@ -210,13 +216,18 @@ def grasp_tilts(T_world_handle: np.ndarray, twist_world, joint_type: JointType |
     cap = math.radians(config.max_tilt_deg)
     if axis == ACROSS:
         cap = min(cap, max_tilt_across_rad(bar_width_m, config.housing_clearance_m))
+    def width_beside_bar(angle: float) -> float | None:
+        """The open width at a turn about the bar, or None where it leaves the fingers no room beside it."""
+        width = open_width_for_tilt(angle, bar_depth_m, config.face_margin_m)
+        return width if width >= bar_width_m + 2.0 * config.bar_clearance_m else None
+
     tilts = []
     for angle in sorted({min(f * abs(float(target_rad)), cap) for f in config.fractions}, reverse=True):
         if angle < math.radians(1.0) or any(abs(abs(t.angle_rad) - angle) < math.radians(2.0) for t in tilts):
             continue  # too small to matter, or within 2 deg of one offered already
         if axis == BAR:
-            width = open_width_for_tilt(angle, bar_depth_m, config.face_margin_m)
-            if width < bar_width_m + 2.0 * config.bar_clearance_m:
+            width = width_beside_bar(angle)
+            if width is None:
                 continue
         else:
             if pad_reach_m(angle, GRIPPER_STROKE_M, ACROSS) > bar_depth_m - config.face_margin_m:
@@ -231,8 +242,8 @@ def grasp_tilts(T_world_handle: np.ndarray, twist_world, joint_type: JointType |
     if axis == ACROSS:
         # Turned about the bar, towards the hinge either way: level, so never from below.
         for yaw in sorted({math.radians(float(y)) for y in config.across_yaw_deg}, reverse=True):
-            width = open_width_for_tilt(yaw, bar_depth_m, config.face_margin_m)
-            if width < bar_width_m + 2.0 * config.bar_clearance_m:
+            width = width_beside_bar(yaw)
+            if width is None:
                 continue
             tilts.extend(GraspTilt(angle_rad=sign * yaw, open_width_m=float(width), axis=BAR, yaw=True)
                          for sign in (1.0, -1.0))

@@ -83,7 +83,7 @@ def support_points_against(model: mujoco.MjModel, data: mujoco.MjData, direction
     with the wrist near the floor, which is the reach a low bottom flap needs (docs/simulation.md).
     """
     geoms = np.asarray(geoms, dtype=int)
-    points = box_corners_against(model, data, direction, geoms)
+    points = np.empty((len(geoms), 3))
     R = data.geom_xmat[geoms].reshape(-1, 3, 3)
     d = np.einsum("nji,j->ni", R, np.asarray(direction, dtype=float))  # the direction in each geom's frame
     size, kind = model.geom_size[geoms], model.geom_type[geoms]
@@ -102,6 +102,8 @@ def support_points_against(model: mujoco.MjModel, data: mujoco.MjData, direction
     local[box] = -np.sign(d[box]) * size[box]
     exact = capsule | sphere | cylinder | box
     points[exact] = data.geom_xpos[geoms[exact]] + np.einsum("nij,nj->ni", R[exact], local[exact])
+    if not exact.all():
+        points[~exact] = box_corners_against(model, data, direction, geoms[~exact])
     return points
 
 

@@ -24,7 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from screwgraph.control.base_placement import choose_base_pose, opening_hypotheses
-from screwgraph.control.grasp_tilt import BAR, grasp_tilts
+from screwgraph.control.grasp_tilt import grasp_tilts
 from screwgraph.errors import InputError
 from screwgraph.robots.mobile_base import MOBILE_BASE
 
@@ -34,13 +34,6 @@ def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar
     grasp's tilt (a :class:`~screwgraph.control.grasp_tilt.GraspTilt`, or None: straight)."""
     moved, record, tilt = choose_stance(world.desc, T_world_handle, guess, config, bar)
     return (world if moved is None else world.moved_to(moved)), record, tilt
-
-
-def _tilt_about(tilt) -> str | None:
-    """The record's name for what a grasp is turned about: ``bar``, ``closing_axis``, ``bar_towards_hinge``."""
-    if tilt is None:
-        return None
-    return "bar_towards_hinge" if tilt.yaw else ("bar" if tilt.axis == BAR else "closing_axis")
 
 
 def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None) -> tuple:
@@ -71,7 +64,7 @@ def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None) -> 
                   joint_margin=float(placement.joint_margin), cpu_s=float(placement.cpu_s),
                   n_candidates=int(placement.n_candidates), failure=None, summary=placement.summary(),
                   grasp_tilt_deg=0.0 if placement.grasp_tilt is None else float(np.degrees(placement.grasp_tilt.angle_rad)),
-                  grasp_tilt_about=_tilt_about(placement.grasp_tilt),
+                  grasp_tilt_about=None if placement.grasp_tilt is None else placement.grasp_tilt.about,
                   open_width_m=None if placement.grasp_tilt is None else float(placement.grasp_tilt.open_width_m))
     moved = replace(desc, robot_base_position_world_m=placement.position_world_m,
                     robot_base_yaw_deg=placement.yaw_deg)
