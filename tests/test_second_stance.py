@@ -199,7 +199,7 @@ def test_no_second_stance_without_a_moving_estimate_or_once_the_estimate_is_past
     # asked, here a stand-in that finds no pose.
     asked = []
 
-    def no_pose(desc, T, guess, cfg, bar):
+    def no_pose(desc, T, guess, cfg, bar, seen=None):
         asked.append(guess.joint_type)
         return None, {"failure": "stand-in"}, None
 

@@ -119,6 +119,19 @@ class BasePlacementConfig:
     #: the handle's paths and the part's face.
     footprint_m: tuple[float, float, float] = (MOBILE_BASE.back_m, MOBILE_BASE.front_m, MOBILE_BASE.half_width_m)
     clearance_m: float = 0.1
+    #: With the view's points (``obstacles_world``): the arm (the gripper too, in the home posture it
+    #: arrives in) keeps this far from every obstacle point at arrival, along the approach, at the grasp
+    #: and at every IK sample of a path (the links; the gripper is at the handle, where the face-plane
+    #: checks above hold). Campaign seed 11's windows: the home posture 0.3 m up sat 5 cm inside the
+    #: table's wall.
+    obstacle_clearance_m: float = 0.03
+    #: With the part's points (``part_world``): the links keep this far from the part as each path moves
+    #: it (its points farther than ``part_grasp_radius_m`` from the handle; nearer, the gripper holds it).
+    part_clearance_m: float = 0.02
+    part_grasp_radius_m: float = 0.15
+    #: Obstacle points farther than this from the arm's base cannot touch the arm (its reach with the
+    #: gripper is about 1.2 m): left out at each candidate, for speed.
+    obstacle_range_m: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -295,7 +308,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                      base_height_m: float | tuple[float, ...],
                      config: BasePlacementConfig = BasePlacementConfig(),
                      opening: OpeningConfig = OpeningConfig(), facing_hint: np.ndarray | None = None,
-                     tilts: tuple[GraspTilt, ...] = ()) -> BasePlacement:
+                     tilts: tuple[GraspTilt, ...] = (), obstacles_world: np.ndarray | None = None,
+                     part_world: np.ndarray | None = None) -> BasePlacement:
     """The base pose from which the grasp and the most weight of ``hypotheses`` stay inside the workspace.
 
     ``T_world_handle``: the grasp target (z out of the part). ``base_height_m``: the arm's base height
@@ -304,6 +318,10 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) checked before the straight one at each pose, the
     most tilted first; the most tilted is chosen unless another brings more weight inside, a preferred
     standoff, or a joint margin of ``good_joint_margin`` it lacks (:attr:`BasePlacement.grasp_tilt`).
+    ``obstacles_world`` (n, 3): what the camera saw besides the part (e.g.
+    :func:`~screwgraph.perception.seen_scene.seen_scene`); the arm keeps ``obstacle_clearance_m`` from
+    them. ``part_world`` (m, 3): the part's face, which each path moves; the links keep
+    ``part_clearance_m`` from it (:class:`SceneClearance`).
     """
     cpu0 = time.process_time()
     T_world_handle = np.asarray(T_world_handle, dtype=float)
@@ -315,6 +333,11 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
     candidates = [T for T in _candidates(T_world_handle, heights, config, facing_hint)
                   if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
+    if obstacles_world is not None and len(obstacles_world):
+        # The cheap part of the scene check first: the arm must arrive (at home) clear of what was seen.
+        candidates = [T for T in candidates
+                      if SceneClearance(RobotKinematics(T), T_world_handle, obstacles_world, None, config)
+                      .arrival_clear(HOME_Q_RAD)]
     options = sorted(tilts, key=lambda t: abs(t.angle_rad), reverse=True) + [None]  # the most tilted first
     screened = []
     for T_world_base in candidates:
@@ -334,9 +357,11 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         checked += 1
         kinematics = RobotKinematics(T_world_base)
         ik = DifferentialIK(kinematics, opening.ik)
+        clear = SceneClearance(kinematics, T_world_handle, obstacles_world, part_world, config)
         enough = False
         for option in options:
-            checked_pose = _check_pose(kinematics, ik, T_world_handle, hypotheses, ik_paths, option, config, opening)
+            checked_pose = _check_pose(kinematics, ik, T_world_handle, hypotheses, ik_paths, option, config, opening,
+                                       clear)
             if checked_pose is None:
                 continue
             inside, outside, weight, margin, standoff = checked_pose
@@ -363,12 +388,63 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
                          standoff_m=float(standoff), grasp_tilt=chosen_tilt)
 
 
+class SceneClearance:
+    """The arm's clearance from what the camera saw, at one base pose (see :func:`choose_base_pose`).
+
+    Args:
+        kinematics: the arm at the candidate pose.
+        T_world_handle: the grasp (the part's points nearer than ``part_grasp_radius_m`` to it are the
+            gripper's business).
+        obstacles_world, part_world: the view's points (None or empty: nothing to keep clear of).
+        config: the clearances and ``obstacle_range_m``.
+    """
+
+    def __init__(self, kinematics: RobotKinematics, T_world_handle: np.ndarray, obstacles_world, part_world,
+                 config: BasePlacementConfig):
+        self.kinematics, self.config = kinematics, config
+        T_world_handle = np.asarray(T_world_handle, dtype=float)
+        self.T_handle_world = np.linalg.inv(T_world_handle)
+        base = kinematics.T_world_base[:3, 3]
+
+        def within_range(points) -> np.ndarray:
+            points = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
+            return points[np.linalg.norm(points - base, axis=1) < config.obstacle_range_m]
+
+        self.obstacles = within_range(obstacles_world)
+        part = within_range(part_world)
+        self.part = part[np.linalg.norm(part - T_world_handle[:3, 3], axis=1) > config.part_grasp_radius_m]
+
+    @property
+    def active(self) -> bool:
+        return bool(len(self.obstacles) or len(self.part))
+
+    def arrival_clear(self, q_home: np.ndarray) -> bool:
+        """The arm, gripper included, in the posture it arrives in, clear of the obstacles."""
+        return self.kinematics.points_clearance_m(q_home, self.obstacles) >= self.config.obstacle_clearance_m
+
+    def links_clear(self, q: np.ndarray, T_world_handle_now: np.ndarray | None = None) -> bool:
+        """The links at ``q`` clear of the obstacles and, with the handle moved to ``T_world_handle_now``,
+        of the part moved with it."""
+        if self.kinematics.points_clearance_m(q, self.obstacles, gripper=False) < self.config.obstacle_clearance_m:
+            return False
+        if T_world_handle_now is None or not len(self.part):
+            return True
+        motion = np.asarray(T_world_handle_now, dtype=float) @ self.T_handle_world
+        moved = self.part @ motion[:3, :3].T + motion[:3, 3]
+        return self.kinematics.points_clearance_m(q, moved, gripper=False) >= self.config.part_clearance_m
+
+
 def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle: np.ndarray,
                 hypotheses: list[JointHypothesis], ik_paths: dict, tilt: GraspTilt | None,
-                config: BasePlacementConfig, opening: OpeningConfig) -> tuple | None:
+                config: BasePlacementConfig, opening: OpeningConfig,
+                clear: SceneClearance | None = None) -> tuple | None:
     """At one base pose, with the grasp straight (``tilt`` None) or tilted: the hypotheses inside and
     outside, their weight, the joint margin and the pre-grasp standoff; None when the grasp is not
-    reached with its pre-grasp, touches the floor, or its approach sweeps through the face."""
+    reached with its pre-grasp, touches the floor, or its approach sweeps through the face or (with
+    ``clear``) comes near what the camera saw."""
+    seen = clear is not None and clear.active
+    if seen and not clear.arrival_clear(HOME_Q_RAD):
+        return None  # the arm would arrive inside something the camera saw
     lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
     min_elbow = math.radians(config.min_elbow_bend_deg)
     planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,
@@ -383,6 +459,9 @@ def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle:
         return None  # the arm would touch the floor at the grasp
     if approach_sweep_clearance_m(kinematics, HOME_Q_RAD, q_pre, T_world_handle) < config.approach_clearance_m:
         return None  # the approach from the home posture would sweep the arm through the part's face
+    if seen and not all(clear.links_clear(q) for q in [*(HOME_Q_RAD + f * (q_pre - HOME_Q_RAD) for f in
+                                                         np.linspace(0.0, 1.0, 6)[1:]), q_grasp]):
+        return None  # the approach or the grasp would bring the arm into something the camera saw
     inside, outside, weight = [], [], 0.0
     T_handle_grasp = np.linalg.inv(T_world_handle) @ T_grasp  # the grasp held along the path
     for h in hypotheses:
@@ -395,7 +474,8 @@ def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle:
                                     tolerance_rad=1e-2)
             path_margin = min(path_margin, _joint_margin(q[None], lower, upper))
             if not converged or path_margin < config.min_joint_margin or abs(q[_ELBOW]) < min_elbow \
-                    or kinematics.lowest_point_world_m(q) < config.floor_clearance_m:
+                    or kinematics.lowest_point_world_m(q) < config.floor_clearance_m \
+                    or seen and not clear.links_clear(q, T_handle):
                 ok = False
                 break
         if ok:

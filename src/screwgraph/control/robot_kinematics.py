@@ -26,6 +26,10 @@ from screwgraph.robots.iiwa14 import (
     iiwa_spec,
 )
 
+#: The bodies of the gripper (its housing and the two fingers' pads), left out of
+#: :meth:`RobotKinematics.points_clearance_m` with ``gripper=False``.
+GRIPPER_BODIES = ("gripper", *FINGER_JOINT_NAMES)
+
 
 def arm_kinematics_model() -> mujoco.MjModel:
     """The robot-only kinematics model: 7 arm joints (qpos = the arm's joint angles), fingers welded."""
@@ -107,6 +111,34 @@ def support_points_against(model: mujoco.MjModel, data: mujoco.MjData, direction
     return points
 
 
+def distances_to_geoms(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray,
+                       points: np.ndarray) -> np.ndarray:
+    """The signed distance of every point to every geom's surface (n_geoms, n_points), all in the model's
+    frame, from ``data``'s kinematics; negative inside. Exact for capsules, spheres, cylinders and boxes;
+    any other shape is bounded by its bounding sphere (``geom_rbound``: never farther than the truth)."""
+    geoms = np.asarray(geoms, dtype=int)
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    out = np.empty((len(geoms), len(points)))
+    for row, g in enumerate(geoms):
+        local = (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)  # in the geom's frame
+        size, kind = model.geom_size[g], int(model.geom_type[g])
+        if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = np.clip(local[:, 2], -size[1], size[1])
+            out[row] = np.linalg.norm(local - np.c_[np.zeros((len(local), 2)), axis], axis=1) - size[0]
+        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            out[row] = np.linalg.norm(local, axis=1) - size[0]
+        elif kind in (int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_BOX)):
+            if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                excess = np.c_[np.linalg.norm(local[:, :2], axis=1) - size[0], np.abs(local[:, 2]) - size[1]]
+            else:
+                excess = np.abs(local) - size
+            outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
+            out[row] = np.where(np.all(excess <= 0.0, axis=1), np.max(excess, axis=1), outside)
+        else:
+            out[row] = np.linalg.norm(local, axis=1) - model.geom_rbound[g]
+    return out
+
+
 class RobotKinematics:
     """Forward kinematics of the iiwa's TCP (site ``grasp``) in the world frame.
 
@@ -120,6 +152,9 @@ class RobotKinematics:
         self._site = self.model.site(GRASP_SITE).id
         self.T_world_base = np.eye(4) if T_world_base is None else _check_pose(T_world_base, "T_world_base")
         self.T_base_world = np.linalg.inv(self.T_world_base)
+        self._moving_geoms = np.arange(1, self.model.ngeom)  # all but the fixed base's
+        gripper_bodies = {self.model.body(name).id for name in GRIPPER_BODIES}
+        self._link_geoms = np.array([g for g in self._moving_geoms if self.model.geom_bodyid[g] not in gripper_bodies])
 
     @property
     def n_joints(self) -> int:
@@ -152,6 +187,18 @@ class RobotKinematics:
         corners = support_points_against(self.model, self._data, n_base, np.arange(1, self.model.ngeom))
         offset = float(normal @ (np.asarray(point_world, dtype=float) - self.T_world_base[:3, 3]))
         return float(np.min(corners @ n_base - offset))
+
+    def points_clearance_m(self, q_rad: np.ndarray, points_world: np.ndarray, gripper: bool = True) -> float:
+        """The smallest signed distance of ``points_world`` (n, 3) from the arm's geoms (their surfaces:
+        :func:`distances_to_geoms`; the fixed base left out, and with ``gripper=False`` also the gripper's
+        housing and pads); +inf without points."""
+        points = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        if not len(points):
+            return math.inf
+        self.T_base_grasp(q_rad)
+        local = (points - self.T_world_base[:3, 3]) @ self.T_world_base[:3, :3]
+        geoms = self._moving_geoms if gripper else self._link_geoms
+        return float(np.min(distances_to_geoms(self.model, self._data, geoms, local)))
 
     def T_world_grasp(self, q_rad: np.ndarray) -> np.ndarray:
         """TCP pose in the world frame for joint angles ``q_rad`` (7,), 4x4."""

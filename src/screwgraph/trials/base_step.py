@@ -2,7 +2,8 @@
 
 Usage (inside :func:`~screwgraph.trials.open_trial.run_trial`, with ``TrialConfig.base == 'mobile'``)::
 
-    world, record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config, bar=grasp)
+    seen = view_obstacles(frame, part_mask, T_world_handle, world.desc)   # what to keep the arm clear of
+    world, record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config, bar=grasp, seen=seen)
     moved_desc, record, tilt = choose_stance(world.desc, T_world_handle, guess, config)   # where, without moving
 
 The hypotheses of the opening path come from the guess (the prior's path first; the generic fronts with
@@ -14,7 +15,9 @@ so it is where it was. When no pose reaches the grasp, the base stays and the re
 approach then fails ``unreachable``). With the bar seen (``bar``: the view's
 :class:`~screwgraph.perception.handle_grasp.HandleGrasp`; the trial passes it with ``tilt_flaps``), grasps
 turned from above against the prior's opening (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`) are
-checked beside the straight one, and the one chosen is returned for the controller.
+checked beside the straight one, and the one chosen is returned for the controller. With ``seen`` (what the
+camera saw: :func:`view_obstacles`, the trial's ``clear_of_view``), the arm keeps clear of the scene's
+points and of the part's face as each path moves it (:class:`~screwgraph.control.base_placement.SceneClearance`).
 """
 
 from __future__ import annotations
@@ -25,18 +28,41 @@ import numpy as np
 
 from screwgraph.control.base_placement import choose_base_pose, opening_hypotheses
 from screwgraph.control.grasp_tilt import grasp_tilts
+from screwgraph.control.robot_kinematics import base_pose_world
 from screwgraph.errors import InputError
+from screwgraph.perception.seen_scene import SeenScene, seen_scene
 from screwgraph.robots.mobile_base import MOBILE_BASE
 
+#: Points this close to the platform's box (where it stood when the camera looked) are the robot itself.
+SELF_MARGIN_M = 0.05
 
-def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar=None) -> tuple:
+
+def view_obstacles(frame, part_mask: np.ndarray, T_world_handle: np.ndarray, desc) -> SeenScene:
+    """What the camera saw (:func:`~screwgraph.perception.seen_scene.seen_scene`) without the robot's own
+    platform, where ``desc`` has it (it stood there when the camera looked; the arm had turned out of view)."""
+    seen = seen_scene(frame, part_mask, T_world_handle)
+    return SeenScene(obstacles_world=without_platform(seen.obstacles_world, desc), part_world=seen.part_world)
+
+
+def without_platform(points_world: np.ndarray, desc) -> np.ndarray:
+    """``points_world`` (n, 3) but those within :data:`SELF_MARGIN_M` of the platform's box (from the floor to
+    the arm's base) where ``desc`` has it."""
+    T = base_pose_world(desc.robot_base_position_world_m, np.radians(desc.robot_base_yaw_deg))
+    local = (np.asarray(points_world, dtype=float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+    m = SELF_MARGIN_M
+    platform = (local[:, 0] > -MOBILE_BASE.back_m - m) & (local[:, 0] < MOBILE_BASE.front_m + m) \
+        & (np.abs(local[:, 1]) < MOBILE_BASE.half_width_m + m) & (local[:, 2] < m)
+    return np.asarray(points_world, dtype=float).reshape(-1, 3)[~platform]
+
+
+def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar=None, seen=None) -> tuple:
     """The world with the platform at the chosen pose (or ``world`` itself), the ``base`` record, and the
     grasp's tilt (a :class:`~screwgraph.control.grasp_tilt.GraspTilt`, or None: straight)."""
-    moved, record, tilt = choose_stance(world.desc, T_world_handle, guess, config, bar)
+    moved, record, tilt = choose_stance(world.desc, T_world_handle, guess, config, bar, seen=seen)
     return (world if moved is None else world.moved_to(moved)), record, tilt
 
 
-def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None) -> tuple:
+def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None, seen: SeenScene | None = None) -> tuple:
     """Where to stand, before moving: the scene description with the platform at the chosen pose (None when
     no pose reaches the grasp), the ``base`` record and the grasp's tilt (see :func:`stand_where_it_reaches`)."""
     hypotheses = opening_hypotheses(T_world_handle, guess.twist_world, guess.joint_type, config.target_rad,
@@ -51,7 +77,9 @@ def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None) -> 
               "tilts_checked_deg": [float(np.degrees(t.angle_rad)) for t in tilts]}
     try:
         placement = choose_base_pose(T_world_handle, hypotheses, MOBILE_BASE.lift_heights_m, opening=config.controller,
-                                     facing_hint=start - T_world_handle[:3, 3], tilts=tilts)
+                                     facing_hint=start - T_world_handle[:3, 3], tilts=tilts,
+                                     obstacles_world=None if seen is None else seen.obstacles_world,
+                                     part_world=None if seen is None else seen.part_world)
     except InputError as error:
         record.update(position_m=record["start_position_m"], yaw_deg=record["start_yaw_deg"], moved_m=0.0,
                       inside=[], outside=[h.label for h in hypotheses], joint_margin=None,

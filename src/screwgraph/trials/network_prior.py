@@ -206,13 +206,15 @@ def observe_and_estimate(world, front: str, T_world_handle: np.ndarray, truth, c
     return Observation(step, vision, guess, record)
 
 
-def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[HandleGrasp, dict]:
-    """The grasp from the view's geometry at ``click``, and its record with its errors from the handle site.
+def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[HandleGrasp, dict, np.ndarray]:
+    """The grasp from the view's geometry at ``click``, its record with its errors from the handle site, and
+    the clicked part's mask (h, w).
 
     The site is used only to score the grasp, never to make it. Raises PerceptionError when the click gives
     no grasp (no part under it, or no handle near it): a trial cannot go on without one.
     """
-    grasp = handle_grasp(frame, segment_click(frame, *click))
+    part = segment_click(frame, *click)
+    grasp = handle_grasp(frame, part)
     T = grasp.T_world_handle
     record = {
         "source": "view",
@@ -224,7 +226,7 @@ def grasp_from_view(frame: RGBDFrame, click, T_world_site: np.ndarray) -> tuple[
         "axis_error_deg": float(np.degrees(axis_angle_error(T[:3, 0], T_world_site[:3, 0]))),  # either sign
         "centre_error_m": float(np.linalg.norm(T[:3, 3] - T_world_site[:3, 3])),
     }
-    return grasp, record
+    return grasp, record, part.mask
 
 
 def vision_summary(record: dict) -> str:

@@ -125,18 +125,20 @@ def run_trial(config: TrialConfig = TrialConfig(),
         elif config.grasp_source == "view":
             camera_step = capture_view(world, T_world_handle, config, on_frame)
         if config.grasp_source == "view":  # grasp where the view's geometry at the click says; the site only scores it
-            grasp, grasp_record = grasp_from_view(camera_step.frame, camera_step.click_uv, T_world_handle)
+            grasp, grasp_record, part_mask = grasp_from_view(camera_step.frame, camera_step.click_uv, T_world_handle)
             T_world_handle = grasp.T_world_handle
         if config.prior != "network":
             guess = make_prior(config.prior, T_world_handle, truth, rng=rng, noise_angle_deg=config.noise_angle_deg,
                                edge_offsets_m=world.front_edge_offsets_m(front), sigma=config.prior_sigma)
-        base_record, tilt = None, None
+        base_record, tilt, seen = None, None, None
         if config.base == "mobile":  # choose where to stand (and how to grasp) from the grasp and the guess
-            from screwgraph.trials.base_step import stand_where_it_reaches
+            from screwgraph.trials.base_step import stand_where_it_reaches, view_obstacles
 
+            if config.grasp_source == "view" and config.clear_of_view:
+                seen = view_obstacles(camera_step.frame, part_mask, T_world_handle, world.desc)
             world, base_record, tilt = stand_where_it_reaches(world, T_world_handle, guess, config,
                                                               bar=grasp if config.grasp_source == "view"
-                                                              and config.tilt_flaps else None)
+                                                              and config.tilt_flaps else None, seen=seen)
             frames.now(world)
         estimator = _estimator(config, guess)
         controller = OpeningController(world.robot, T_world_handle, RobotKinematics(world.T_world_base),
@@ -152,7 +154,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
             from screwgraph.trials.restand_step import handle_after_release, plan_second_stance
 
             plan = plan_second_stance(world.desc, estimator.estimate(), T_world_handle, config,
-                                      bar=grasp if config.grasp_source == "view" else None)
+                                      bar=grasp if config.grasp_source == "view" else None, seen=seen)
             second_stance = plan.record
             if plan.moved_desc is not None:
                 back = ReturnAndRelease(world.robot, controller.kinematics, controller.setpoints, config.controller,

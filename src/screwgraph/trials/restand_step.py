@@ -96,11 +96,12 @@ def handle_after_release(T_world_handle0: np.ndarray, T_world_grasp0: np.ndarray
     return motion @ np.asarray(T_world_handle0, dtype=float)
 
 
-def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=None) -> SecondStance:
+def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=None, seen=None) -> SecondStance:
     """Whether and where to stand again for ``estimate`` (see the module docstring); ``desc``: the scene as it
     is (the platform where it stands), ``T_world_handle``: the grasp at the start of the opening; ``bar``:
     the view's :class:`~screwgraph.perception.handle_grasp.HandleGrasp`, with which a flap's grasp may be
-    turned against the estimated opening (:mod:`~screwgraph.control.grasp_tilt`)."""
+    turned against the estimated opening (:mod:`~screwgraph.control.grasp_tilt`); ``seen``: what the camera
+    saw (:func:`~screwgraph.trials.base_step.view_obstacles`), kept clear of as before the first stance."""
     guess = estimate_guess(estimate)
     if guess is None:
         return SecondStance(None, None, None, {"reason": "no moving estimate to stand for"})
@@ -111,7 +112,7 @@ def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=N
     if opened >= (1.0 + DONE_MARGIN) * goal:
         # Done by the robot's own measure: standing again would close the part and open it again.
         return SecondStance(None, guess, None, {**record, "reason": "the estimate says the part opened past the target"})
-    moved, base, tilt = choose_stance(desc, T_world_handle, guess, config, bar)
+    moved, base, tilt = choose_stance(desc, T_world_handle, guess, config, bar, seen=seen)
     record["base"] = base
     label = f"prior ({guess.joint_type.value})"
     if moved is None:

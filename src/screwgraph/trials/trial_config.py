@@ -78,6 +78,10 @@ class TrialConfig:
         stand_again: with ``base='mobile'``: when the opening leaves the workspace half-way, carry the part
             back, let go, stand where the estimated path is reachable and open again, once
             (:mod:`~screwgraph.trials.restand_step`); False: the trial fails ``unreachable`` there.
+        clear_of_view: with ``base='mobile'`` and a grasp from the view: the base placement keeps the arm
+            clear of what the camera saw (the scene's points, and the part's face as each predicted path
+            moves it: :func:`~screwgraph.trials.base_step.view_obstacles`); False: only of the part's face
+            plane and the platform's footprint, as before.
         clear_view: with ``prior='network'``: turn the arm out of the camera's view before capturing (the arm
             at home hides half of the default right door); False captures at home.
         seed: seeds every random choice of the trial (prior side/tilt, encoder noise).
@@ -124,6 +128,7 @@ class TrialConfig:
     base: str = "fixed"
     tilt_flaps: bool = False
     stand_again: bool = True
+    clear_of_view: bool = True
     clear_view: bool = True
     seed: int = 0
     time_limit_s: float = 30.0
@@ -161,7 +166,7 @@ class TrialConfig:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
         if self.base not in BASES:
             raise InputError(f"unknown base {self.base!r}; use one of {', '.join(BASES)}")
-        for name in ("tilt_flaps", "stand_again"):
+        for name in ("tilt_flaps", "stand_again", "clear_of_view"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"TrialConfig.{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.clear_view, bool):
