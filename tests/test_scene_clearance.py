@@ -113,6 +113,10 @@ def test_the_base_placement_keeps_the_arm_it_arrives_with_out_of_what_the_camera
     assert not np.allclose(seeing.T_world_base, blind.T_world_base)
     clearance = RobotKinematics(seeing.T_world_base).points_clearance_m(HOME_Q_RAD, wall)
     assert clearance >= BasePlacementConfig().obstacle_clearance_m
+    # The record says so: how many points, how many poses dropped on arrival (the blind pose among them).
+    assert seeing.seen_points == len(wall) and seeing.dropped_by_view >= 1
+    assert f"; clear of {len(wall)} points seen ({seeing.dropped_by_view} poses dropped on arrival)" in seeing.summary()
+    assert blind.seen_points == 0 and "points seen" not in blind.summary()
     # Points the arm cannot reach change nothing.
     far = wall + np.array([0.0, 0.0, 5.0])
     assert np.allclose(choose_base_pose(T, hypotheses, MOBILE_BASE.height_m, obstacles_world=far).T_world_base,

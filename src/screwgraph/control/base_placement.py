@@ -147,6 +147,8 @@ class BasePlacement:
     cpu_s: float
     standoff_m: float = field(default=0.0)
     grasp_tilt: GraspTilt | None = None  # the grasp turned against a flap's opening, or None: straight
+    seen_points: int = 0  # the view's obstacle and part points the arm was kept clear of
+    dropped_by_view: int = 0  # candidates dropped because the arm would arrive inside what was seen
 
     @property
     def position_world_m(self) -> tuple[float, float, float]:
@@ -164,6 +166,8 @@ class BasePlacement:
                 f"workspace ({', '.join(self.inside) or 'none'}{outside}), joint margin "
                 f"{100 * self.joint_margin:.0f} % ({self.n_candidates} poses screened, {self.n_ik_candidates} "
                 f"checked by IK, {self.cpu_s:.1f} s)"
+                + ("" if not self.seen_points else f"; clear of {self.seen_points} points seen "
+                   f"({self.dropped_by_view} poses dropped on arrival)")
                 + ("" if self.grasp_tilt is None else f"; {self.grasp_tilt.summary()}"))
 
 
@@ -333,11 +337,13 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
     candidates = [T for T in _candidates(T_world_handle, heights, config, facing_hint)
                   if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
+    n_platform_clear = len(candidates)
     if obstacles_world is not None and len(obstacles_world):
         # The cheap part of the scene check first: the arm must arrive (at home) clear of what was seen.
         candidates = [T for T in candidates
                       if SceneClearance(RobotKinematics(T), T_world_handle, obstacles_world, None, config)
                       .arrival_clear(HOME_Q_RAD)]
+    seen_points = sum(0 if p is None else len(np.asarray(p).reshape(-1, 3)) for p in (obstacles_world, part_world))
     options = sorted(tilts, key=lambda t: abs(t.angle_rad), reverse=True) + [None]  # the most tilted first
     screened = []
     for T_world_base in candidates:
@@ -385,7 +391,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     _, T_world_base, inside, outside, margin, standoff, chosen_tilt = best
     return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside, joint_margin=float(margin),
                          n_candidates=len(candidates), n_ik_candidates=checked, cpu_s=time.process_time() - cpu0,
-                         standoff_m=float(standoff), grasp_tilt=chosen_tilt)
+                         standoff_m=float(standoff), grasp_tilt=chosen_tilt, seen_points=seen_points,
+                         dropped_by_view=n_platform_clear - len(candidates))
 
 
 class SceneClearance:
