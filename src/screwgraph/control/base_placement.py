@@ -448,10 +448,9 @@ def _check_pose(kinematics: RobotKinematics, ik: DifferentialIK, T_world_handle:
     """At one base pose, with the grasp straight (``tilt`` None) or tilted: the hypotheses inside and
     outside, their weight, the joint margin and the pre-grasp standoff; None when the grasp is not
     reached with its pre-grasp, touches the floor, or its approach sweeps through the face or (with
-    ``clear``) comes near what the camera saw."""
+    ``clear``) comes near what the camera saw. Whether the arm arrives clear of it is checked before
+    (:func:`choose_base_pose` drops those candidates before the screen)."""
     seen = clear is not None and clear.active
-    if seen and not clear.arrival_clear(HOME_Q_RAD):
-        return None  # the arm would arrive inside something the camera saw
     lower, upper = opening.ik.lower_rad, opening.ik.upper_rad
     min_elbow = math.radians(config.min_elbow_bend_deg)
     planned = plan_grasp(ik, kinematics.T_world_grasp(HOME_Q_RAD), HOME_Q_RAD, T_world_handle, opening,

@@ -121,21 +121,23 @@ def distances_to_geoms(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.nda
     out = np.empty((len(geoms), len(points)))
     for row, g in enumerate(geoms):
         local = (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)  # in the geom's frame
-        size, kind = model.geom_size[g], int(model.geom_type[g])
+        size, kind = model.geom_size[g], model.geom_type[g]
         if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
             axis = np.clip(local[:, 2], -size[1], size[1])
             out[row] = np.linalg.norm(local - np.c_[np.zeros((len(local), 2)), axis], axis=1) - size[0]
-        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            continue
+        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
             out[row] = np.linalg.norm(local, axis=1) - size[0]
-        elif kind in (int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_BOX)):
-            if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-                excess = np.c_[np.linalg.norm(local[:, :2], axis=1) - size[0], np.abs(local[:, 2]) - size[1]]
-            else:
-                excess = np.abs(local) - size
-            outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
-            out[row] = np.where(np.all(excess <= 0.0, axis=1), np.max(excess, axis=1), outside)
+            continue
+        if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:  # how far past its radius and its half length
+            excess = np.c_[np.linalg.norm(local[:, :2], axis=1) - size[0], np.abs(local[:, 2]) - size[1]]
+        elif kind == mujoco.mjtGeom.mjGEOM_BOX:  # how far past each half size
+            excess = np.abs(local) - size
         else:
             out[row] = np.linalg.norm(local, axis=1) - model.geom_rbound[g]
+            continue
+        outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
+        out[row] = np.where(np.all(excess <= 0.0, axis=1), np.max(excess, axis=1), outside)
     return out
 
 
@@ -184,7 +186,7 @@ class RobotKinematics:
         self.T_base_grasp(q_rad)
         normal = np.asarray(normal_world, dtype=float)
         n_base = self.T_world_base[:3, :3].T @ normal
-        corners = support_points_against(self.model, self._data, n_base, np.arange(1, self.model.ngeom))
+        corners = support_points_against(self.model, self._data, n_base, self._moving_geoms)
         offset = float(normal @ (np.asarray(point_world, dtype=float) - self.T_world_base[:3, 3]))
         return float(np.min(corners @ n_base - offset))
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from screwgraph.errors import InputError
 from screwgraph.perception.point_cloud import organized_points_cam, transform_points
@@ -49,18 +50,6 @@ def voxel_points(points: np.ndarray, voxel_m: float) -> np.ndarray:
     return points[np.sort(first)]
 
 
-def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
-    grown = mask.copy()
-    for _ in range(px):
-        step = grown.copy()
-        step[1:] |= grown[:-1]
-        step[:-1] |= grown[1:]
-        step[:, 1:] |= grown[:, :-1]
-        step[:, :-1] |= grown[:, 1:]
-        grown = step
-    return grown
-
-
 def seen_scene(frame: RGBDFrame, part_mask: np.ndarray, T_world_handle: np.ndarray, stride_px: int = 4,
                voxel_m: float = 0.02, floor_band_m: float = 0.03, part_dilation_px: int = 3,
                handle_radius_m: float = 0.15) -> SeenScene:
@@ -82,7 +71,8 @@ def seen_scene(frame: RGBDFrame, part_mask: np.ndarray, T_world_handle: np.ndarr
     world = transform_points(np.asarray(frame.T_world_cam, dtype=float), cam[grid])
     above = world[:, 2] >= floor_band_m
     on_part = mask[grid]
-    near_part = _dilate(mask, part_dilation_px)[grid]
+    # Grown by 4-connected steps (ndimage's default structure); 0 iterations would grow until nothing changes.
+    near_part = (ndimage.binary_dilation(mask, iterations=part_dilation_px) if part_dilation_px else mask)[grid]
     handle = np.asarray(T_world_handle, dtype=float)[:3, 3]
     near_handle = np.linalg.norm(world - handle, axis=1) < handle_radius_m
     obstacles = voxel_points(world[above & ~near_part & ~near_handle], voxel_m)

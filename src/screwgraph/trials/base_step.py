@@ -47,12 +47,13 @@ def view_obstacles(frame, part_mask: np.ndarray, T_world_handle: np.ndarray, des
 def without_platform(points_world: np.ndarray, desc) -> np.ndarray:
     """``points_world`` (n, 3) but those within :data:`SELF_MARGIN_M` of the platform's box (from the floor to
     the arm's base) where ``desc`` has it."""
+    points = np.asarray(points_world, dtype=float).reshape(-1, 3)
     T = base_pose_world(desc.robot_base_position_world_m, np.radians(desc.robot_base_yaw_deg))
-    local = (np.asarray(points_world, dtype=float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+    local = (points - T[:3, 3]) @ T[:3, :3]
     m = SELF_MARGIN_M
     platform = (local[:, 0] > -MOBILE_BASE.back_m - m) & (local[:, 0] < MOBILE_BASE.front_m + m) \
         & (np.abs(local[:, 1]) < MOBILE_BASE.half_width_m + m) & (local[:, 2] < m)
-    return np.asarray(points_world, dtype=float).reshape(-1, 3)[~platform]
+    return points[~platform]
 
 
 def stand_where_it_reaches(world, T_world_handle: np.ndarray, guess, config, bar=None, seen=None) -> tuple:
