@@ -447,6 +447,30 @@ def test_compliant_probe_releases_then_strokes_out_and_back_and_stops_where_the_
     assert probe.best_progress_m[0] == pytest.approx(0.0025, abs=1e-6) and probe.best_progress_m[1] >= 0.012
 
 
+def test_compliant_probe_takes_the_direction_the_grasp_moved_in_not_the_stroke_s():
+    """A stroke at an angle to the part's rails moves the grasp along the rails (campaign seed 12, #29)."""
+    p0 = np.zeros(3)
+    rails = _unit_vector(np.cos(np.deg2rad(60.0)) * ACROSS + np.sin(np.deg2rad(60.0)) * BAR)  # 60 deg off the stroke
+    probe = CompliantProbe(p0, [ACROSS, BAR], distance_m=0.025, speed_m_s=0.05, success_m=0.012, dwell_s=0.2, t0=0.0)
+    state = "probing"
+    for t in np.arange(0.0, probe.duration_s, 0.01):
+        offset = probe.offset(t)
+        # the part moves only along its rails, by the stroke's component along them, times 1.5 (the arm's
+        # posture couples the stroke into the rails): along the stroke itself the grasp gains < 12 mm
+        measured = p0 + 1.5 * (offset @ rails) * rails
+        state = probe.update(t, measured)
+        if state != "probing":
+            break
+    assert state == "moved" and probe.found_index == 0
+    np.testing.assert_allclose(probe.found, rails, atol=1e-9)
+    assert probe.best_progress_m[0] >= 0.012
+    assert probe.best_progress_m[0] * (rails @ ACROSS) < 0.012  # along the stroke, it would not have counted
+
+
+def _unit_vector(x):
+    return np.asarray(x, dtype=float) / np.linalg.norm(x)
+
+
 def test_compliant_probe_is_exhausted_when_nothing_moves():
     p0 = np.zeros(3)
     probe = CompliantProbe(p0, [ACROSS, BAR], 0.02, 0.05, 0.01, 0.0, t0=0.0)
@@ -675,3 +699,107 @@ def test_floor_limit_rejects_bad_settings_with_what_was_wrong(keywords, message)
     if "clearance_m" in keywords:
         with pytest.raises(InputError, match=r"IKConfig.floor_clearance_m must be None or in \[0, 1\) m"):
             IKConfig(floor_clearance_m=keywords["clearance_m"])
+
+
+# --- the joint ranges for the measured (deflected) arm ---------------------------------------------
+
+def test_ik_given_the_deflection_keeps_the_measured_joints_inside_their_ranges():
+    """A loaded compliant arm deflects past its set point: the set point's bound moves in by that much."""
+    kinematics = RobotKinematics()
+    ik = DifferentialIK(kinematics, IKConfig(floor_clearance_m=None))
+    keep, margin = ik.config.measured_margin_rad, ik.config.limit_margin_rad
+    for joint, sign in ((5, 1.0), (5, -1.0)):  # joint 6, the wrist of campaign seed 12 #201
+        # a target whose posture has this joint 1 deg from its range's end
+        q_goal = HOME_Q_RAD.copy()
+        q_goal[joint] = (JOINT_LIMITS.upper_rad if sign > 0 else JOINT_LIMITS.lower_rad)[joint] - sign * np.deg2rad(1.0)
+        T_target = kinematics.T_world_grasp(q_goal)
+        deflection = np.zeros(7)
+        deflection[joint] = sign * np.deg2rad(3.5)  # more than the 3 deg margin
+        q_start = q_goal.copy()
+        q_start[joint] -= sign * np.deg2rad(15.0)  # 15 deg back from the goal
+        q_plain, q = q_start.copy(), q_start.copy()
+        for _ in range(600):
+            q_plain = ik.step(q_plain, T_target, 0.01)
+            q_next = ik.step(q, T_target, 0.01, q_measured=q + deflection)
+            assert np.all(np.abs(q_next - q) <= ik.config.max_velocity_rad_s * 0.01 + 1e-12)
+            q = q_next
+        end = (JOINT_LIMITS.upper_rad if sign > 0 else JOINT_LIMITS.lower_rad)[joint]
+        # without the measurement the set point ends at the IK's margin: deflected, the joint is past its end
+        assert abs(end - q_plain[joint]) == pytest.approx(margin, abs=np.deg2rad(0.05)), np.degrees(q_plain)
+        assert sign * (q_plain[joint] + deflection[joint] - end) > 0.0
+        # with it the measured joint ends at the measured margin, inside
+        measured = q + deflection
+        assert abs(end - measured[joint]) == pytest.approx(keep, abs=np.deg2rad(0.05)), np.degrees(q)
+        assert np.all(measured <= JOINT_LIMITS.upper_rad) and np.all(measured >= JOINT_LIMITS.lower_rad)
+
+
+def test_deflection_limit_walks_a_set_point_back_within_the_speed_bound():
+    from screwgraph.control.deflection_limit import DeflectionLimit
+
+    speed = np.full(7, 1.0)
+    limit = DeflectionLimit(JOINT_LIMITS.lower_rad, JOINT_LIMITS.upper_rad, np.deg2rad(3.0), np.deg2rad(0.5), speed)
+    configuration = mink.Configuration(RobotKinematics().model)
+    q = HOME_Q_RAD.copy()
+    q[5] = JOINT_LIMITS.upper_rad[5] - np.deg2rad(3.0)  # at the IK's margin
+    configuration.update(q)
+    assert limit.compute_qp_inequalities(configuration, 0.01).G is None  # no load: no rows
+    d = np.zeros(7)
+    d[5] = np.deg2rad(10.0)  # the load grew: the set point is 7.5 deg past its moved bound
+    limit.set_deflection(d)
+    constraint = limit.compute_qp_inequalities(configuration, 0.01)
+    assert constraint.G.shape == (1, 7) and constraint.G[0, 5] == 1.0
+    assert constraint.h[0] == pytest.approx(-0.5 * 1.0 * 0.01)  # back at half the speed bound, no faster
+    lower, upper = limit.bounds()
+    assert upper[5] == pytest.approx(JOINT_LIMITS.upper_rad[5] - np.deg2rad(10.5))
+    assert lower[5] == pytest.approx(JOINT_LIMITS.lower_rad[5] + np.deg2rad(3.0))  # never looser than the margin
+
+
+@pytest.mark.parametrize("keywords, message", [
+    ({"keep_rad": 0.1}, r"measured joints' margin must be in \[0, "),
+    ({"keep_rad": -0.01}, r"measured joints' margin must be in \[0, "),
+    ({"gain": 0.0}, r"deflection limit's gain must be in \(0, 1\]"),
+    ({"max_return": 2.0}, r"deflection limit's max_return must be in \(0, 1\]"),
+    ({"max_speed_rad_s": np.ones(6)}, "one lower bound, upper bound and speed per joint"),
+])
+def test_deflection_limit_rejects_bad_settings_with_what_was_wrong(keywords, message):
+    from screwgraph.control.deflection_limit import DeflectionLimit
+
+    arguments = {"lower_rad": JOINT_LIMITS.lower_rad, "upper_rad": JOINT_LIMITS.upper_rad,
+                 "margin_rad": np.deg2rad(3.0), "keep_rad": np.deg2rad(0.5), "max_speed_rad_s": np.ones(7)}
+    with pytest.raises(InputError, match=message):
+        DeflectionLimit(**(arguments | keywords))
+
+
+def test_ik_rejects_a_bad_measurement_or_measured_margin_with_what_was_wrong():
+    ik = DifferentialIK(RobotKinematics())
+    with pytest.raises(InputError, match="q_measured must be 7 finite joint angles"):
+        ik.step(HOME_Q_RAD, np.eye(4), 0.01, q_measured=np.full(7, np.nan))
+    with pytest.raises(InputError, match="q_measured must be 7 finite joint angles"):
+        ik.step(HOME_Q_RAD, np.eye(4), 0.01, q_measured=np.zeros(6))
+    with pytest.raises(InputError, match=r"IKConfig.measured_margin_rad must be in \[0, limit_margin_rad"):
+        IKConfig(measured_margin_rad=np.deg2rad(4.0))
+
+
+def test_the_opening_stiffens_a_joint_near_its_range_end_and_only_there():
+    from screwgraph.control.compliant_opening import stiffness_near_range_ends
+
+    config = OpeningConfig()
+    soft, stiff = np.array(config.opening_stiffness_nm_rad), np.array(config.approach_stiffness_nm_rad)
+    q = np.zeros(7)
+    assert np.array_equal(stiffness_near_range_ends(q, config), soft)
+    start, full = config.stiffen_within_rad, config.ik.limit_margin_rad
+    for room, weight in ((start + 0.01, 0.0), (0.5 * (start + full), 0.5), (full, 1.0), (0.0, 1.0)):
+        q = np.zeros(7)
+        q[5] = JOINT_LIMITS.lower_rad[5] + room  # joint 6 near its lower end
+        q[2] = JOINT_LIMITS.upper_rad[2] - room  # joint 3 near its upper end
+        k = stiffness_near_range_ends(q, config)
+        for joint in (2, 5):
+            assert k[joint] == pytest.approx(soft[joint] + weight * (stiff[joint] - soft[joint]))
+        others = [0, 1, 3, 4, 6]
+        assert np.array_equal(k[others], soft[others])
+
+
+@pytest.mark.parametrize("value", [np.deg2rad(2.0), np.pi, float("nan"), "8"])
+def test_opening_config_rejects_a_bad_stiffening_band_with_what_was_wrong(value):
+    with pytest.raises(InputError, match="OpeningConfig.stiffen_within_rad must be more than the IK's margin"):
+        OpeningConfig(stiffen_within_rad=value)

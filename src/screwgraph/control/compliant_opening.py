@@ -47,7 +47,20 @@ from screwgraph.control.stall_watch import StallWatch
 from screwgraph.control.twist_choice import TwistChoice, schedule_units
 from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
 from screwgraph.robot_interface import RobotInterface
+from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.screw import point_velocity
+
+
+def stiffness_near_range_ends(q_meas: np.ndarray, config: OpeningConfig) -> np.ndarray:
+    """Per-joint stiffness for measured joints ``q_meas`` (N m/rad): the opening's, rising linearly to the
+    approach's from ``stiffen_within_rad`` to the IK's margin from a range's end."""
+    q = np.asarray(q_meas, dtype=float)
+    room = np.minimum(q - JOINT_LIMITS.lower_rad, JOINT_LIMITS.upper_rad - q)
+    start, full = config.stiffen_within_rad, config.ik.limit_margin_rad
+    weight = np.clip((start - room) / (start - full), 0.0, 1.0)
+    soft = np.asarray(config.opening_stiffness_nm_rad, dtype=float)
+    stiff = np.maximum(np.asarray(config.approach_stiffness_nm_rad, dtype=float), soft)
+    return soft + weight * (stiff - soft)
 
 
 class CompliantOpening:
@@ -93,7 +106,8 @@ class CompliantOpening:
 
     def start(self, q_meas: np.ndarray) -> np.ndarray:
         """Soften the arm and take the measured grasp as theta = 0; returns the set point to hold."""
-        self.robot.set_stiffness(np.asarray(self.config.opening_stiffness_nm_rad))
+        self._stiffness = np.asarray(self.config.opening_stiffness_nm_rad, dtype=float)
+        self.robot.set_stiffness(self._stiffness)
         self.q_cmd = np.clip(q_meas, self.config.ik.lower_rad, self.config.ik.upper_rad)
         self.ik.set_posture(self.q_cmd)
         self.T_world_grasp0 = self.kinematics.T_world_grasp(q_meas)
@@ -114,8 +128,16 @@ class CompliantOpening:
             return self.estimator.add_position(T_world_grasp[:3, 3], self.robot.time_s())
         return self.estimator.add_pose(gtsam.Pose3(T_world_grasp), self.robot.time_s())
 
+    def _stiffen_near_range_ends(self, q_meas: np.ndarray) -> None:
+        """The soft end stop (``OpeningConfig.stiffen_within_rad``): stiffer joints near their ranges' ends."""
+        stiffness = stiffness_near_range_ends(q_meas, self.config)
+        if not np.array_equal(stiffness, self._stiffness):
+            self._stiffness = stiffness
+            self.robot.set_stiffness(stiffness)
+
     def _cycle(self, q_meas: np.ndarray) -> None:
         t, dt = self.robot.time_s(), self.config.dt_s
+        self._stiffen_near_range_ends(q_meas)
         T_world_grasp = self.kinematics.T_world_grasp(q_meas)
         with self.estimator_cpu:
             selected = self._offer(T_world_grasp)
@@ -123,7 +145,7 @@ class CompliantOpening:
                 event = self.supervisor.check(self.estimator)
                 if event is not None:
                     self.events.append((t, event))
-        if self._exploration is not None and self._cycle_probe(t, T_world_grasp):
+        if self._exploration is not None and self._cycle_probe(t, T_world_grasp, q_meas):
             if selected and self._outcome is None and t - self._last_history_t >= self.config.history_period_s:
                 self._log(t)
             return
@@ -150,16 +172,17 @@ class CompliantOpening:
             return
         self.theta_target = self._schedule.step(theta_measured, dt)
         T_target = target_pose(xi, self.theta_target, self.T_world_grasp0)
-        self._track(t, T_target, T_world_grasp)
+        self._track(t, T_target, T_world_grasp, q_meas)
         if selected and t - self._last_history_t >= self.config.history_period_s:
             self._log(t)
 
-    def _track(self, t: float, T_target: np.ndarray, T_world_grasp: np.ndarray) -> None:
+    def _track(self, t: float, T_target: np.ndarray, T_world_grasp: np.ndarray, q_meas: np.ndarray) -> None:
         """One IK step towards ``T_target`` (its rotation partly following the measurement: ``free_rotation``)."""
         fraction = self.config.planned_rotation_fraction
         if fraction != (1.0, 1.0, 1.0):
             T_target = follow_measured_rotation(T_target, T_world_grasp, fraction)
-        self.q_cmd = self.ik.step(self.q_cmd, T_target, self.config.dt_s)
+        # Given the measurement, the IK keeps the deflected joints inside their ranges, not only the set point.
+        self.q_cmd = self.ik.step(self.q_cmd, T_target, self.config.dt_s, q_measured=q_meas)
         self._check_tracking(t, T_target)
 
     def _check_tracking(self, t: float, T_target: np.ndarray) -> None:
@@ -221,12 +244,12 @@ class CompliantOpening:
                                f"{self._stall.stalled_s:.1f} s; probing {len(self._exploration.directions)} "
                                f"directions by {100 * self.config.probe_distance_m:.1f} cm"))
 
-    def _cycle_probe(self, t: float, T_world_grasp: np.ndarray) -> bool:
+    def _cycle_probe(self, t: float, T_world_grasp: np.ndarray, q_meas: np.ndarray) -> bool:
         """One probing cycle; False when the probe found a free direction and the opening resumes now."""
         state = self._exploration.update(t, T_world_grasp[:3, 3])
         self.twist_source = "exploring"
         if state == "probing":
-            self._track(t, self._exploration.target(t + self.config.dt_s), T_world_grasp)
+            self._track(t, self._exploration.target(t + self.config.dt_s), T_world_grasp, q_meas)
             return True
         exploration, self._exploration = self._exploration, None
         probe = exploration.probe
@@ -237,11 +260,11 @@ class CompliantOpening:
             self._outcome = "no_motion"
             return True
         k, u = probe.found_index, probe.found
-        self.events.append((t, f"explore: the grasp followed direction {k + 1}/{len(probe.directions)} "
-                               f"({', '.join(f'{v:+.2f}' for v in u)}) by {1000 * probe.best_progress_m[k]:.0f} mm "
+        self.events.append((t, f"explore: the grasp moved ({', '.join(f'{v:+.2f}' for v in u)}) by "
+                               f"{1000 * probe.best_progress_m[k]:.0f} mm during stroke {k + 1}/{len(probe.directions)} "
                                f"in {t - exploration.t0:.1f} s; opening with the latest estimate"))
         # Until the estimator (which saw the motion) has an estimate, translate along what moved.
-        self.twist.follow_explored(u)
+        self.twist.follow_explored(u, T_world_grasp[:3, 3])
         self._stall.resume(t, T_world_grasp)
         self._schedule = None
         return False

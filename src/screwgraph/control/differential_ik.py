@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import mink
 import numpy as np
 
+from screwgraph.control.deflection_limit import DeflectionLimit
 from screwgraph.control.floor_limit import FloorLimit
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
@@ -56,6 +57,9 @@ class IKConfig:
         velocity_scale: safety factor ``s`` on the datasheet joint speeds, in (0, 1].
         limit_margin_rad: margin ``m`` kept inside the datasheet joint ranges; it leaves room for the
             compliant arm to deflect beyond its set point without reaching a range end.
+        measured_margin_rad: the margin the *measured* joints keep when the step is given the measurement
+            (:class:`~screwgraph.control.deflection_limit.DeflectionLimit`: a set point's bound moves inwards
+            by the arm's deflection under load); in [0, ``limit_margin_rad``].
         limit_gain: mink's ConfigurationLimit gain (fraction of the distance to a bound crossed per step).
         damping: Levenberg-Marquardt damping ``mu`` of the QP (keeps steps bounded near singularities).
         floor_clearance_m: the height above the world's z = 0 (the floor) that the arm's moving geoms keep
@@ -70,6 +74,7 @@ class IKConfig:
     task_gain: float = 1.0
     velocity_scale: float = 0.5
     limit_margin_rad: float = float(np.deg2rad(3.0))
+    measured_margin_rad: float = float(np.deg2rad(0.5))
     limit_gain: float = 0.95
     damping: float = 1e-4
     floor_clearance_m: float | None = 0.02
@@ -85,6 +90,9 @@ class IKConfig:
                 raise InputError(f"IKConfig.{name} must be in (0, 1], got {value!r}")
         if not (np.isfinite(self.limit_margin_rad) and 0.0 <= self.limit_margin_rad < np.deg2rad(30.0)):
             raise InputError(f"IKConfig.limit_margin_rad must be in [0, 30 deg), got {self.limit_margin_rad!r}")
+        if not (np.isfinite(self.measured_margin_rad) and 0.0 <= self.measured_margin_rad <= self.limit_margin_rad):
+            raise InputError(f"IKConfig.measured_margin_rad must be in [0, limit_margin_rad = {self.limit_margin_rad!r}], "
+                             f"got {self.measured_margin_rad!r}")
         if self.floor_clearance_m is not None and not (np.isfinite(self.floor_clearance_m)
                                                        and 0.0 <= self.floor_clearance_m < 1.0):
             raise InputError(f"IKConfig.floor_clearance_m must be None or in [0, 1) m, got {self.floor_clearance_m!r}")
@@ -141,7 +149,10 @@ class DifferentialIK:
         velocity = mink.VelocityLimit(model, dict(zip(ARM_JOINT_NAMES, config.max_velocity_rad_s)))
         floor = [] if config.floor_clearance_m is None else \
             [FloorLimit(model, self.kinematics.T_world_base, config.floor_clearance_m)]
-        self._limits = [mink.ConfigurationLimit(model, config.limit_gain, config.limit_margin_rad), velocity, *floor]
+        self._deflection = DeflectionLimit(JOINT_LIMITS.lower_rad, JOINT_LIMITS.upper_rad, config.limit_margin_rad,
+                                           config.measured_margin_rad, config.max_velocity_rad_s, config.limit_gain)
+        self._limits = [mink.ConfigurationLimit(model, config.limit_gain, config.limit_margin_rad), velocity, *floor,
+                        self._deflection]
         # Fallback when q lies inside the margin band and returning to the inner range would take more than
         # one velocity-limited step: bound by the datasheet ranges only (q itself is inside them); and
         # when q is below the floor's clearance already (the rows cannot all be met in one step).
@@ -163,12 +174,23 @@ class DifferentialIK:
                              "linearise about a set point (which IK keeps inside), not a deflected measurement")
         return q
 
-    def step(self, q_rad: np.ndarray, T_world_target: np.ndarray, dt_s: float, posture: bool = True) -> np.ndarray:
+    def step(self, q_rad: np.ndarray, T_world_target: np.ndarray, dt_s: float, posture: bool = True,
+             q_measured: np.ndarray | None = None) -> np.ndarray:
         """One IK step from ``q_rad`` towards ``T_world_target`` (4x4); returns the next set point (7,).
 
-        ``posture=False`` drops the posture task for this step (see :meth:`solve`).
+        ``posture=False`` drops the posture task for this step (see :meth:`solve`). ``q_measured``: the
+        compliant arm's measured joints, when the set point ``q_rad`` drives it; the set point's range then
+        shrinks by the arm's deflection, so that the measured joints keep ``measured_margin_rad`` inside
+        the datasheet ranges.
         """
         q = self._check_q(q_rad)
+        if q_measured is None:
+            self._deflection.set_deflection(None)
+        else:
+            q_measured = np.asarray(q_measured, dtype=float)
+            if q_measured.shape != q.shape or not np.all(np.isfinite(q_measured)):
+                raise InputError(f"q_measured must be {len(ARM_JOINT_NAMES)} finite joint angles, got {q_measured!r}")
+            self._deflection.set_deflection(q_measured - q)
         if not (np.isfinite(dt_s) and dt_s > 0.0):
             raise InputError(f"dt_s must be a positive number of seconds, got {dt_s!r}")
         T_world_target = np.asarray(T_world_target, dtype=float)

@@ -19,9 +19,13 @@ others, so it learns the joint from whatever moved.
 The probes are out-and-back strokes of the set point from the grasp's position when the stall was
 detected, in the directions of :func:`probe_directions` (the front plane first; one that the stalled
 pull already pushed along hard, likely the closing direction, last), each with a short dwell at the
-far end so that a part held by static friction catches up; the first direction along which the
-measured grasp follows by ``success_m`` wins
-(:class:`CompliantProbe`).
+far end so that a part held by static friction catches up. The first stroke during which the measured
+grasp moves ``success_m`` from the start wins, and the direction it found is the one the grasp moved in,
+not the one the set point pushed along (:class:`CompliantProbe`): the part's constraint picks its free
+direction, and a stroke at an angle to it moves the grasp along it, not along the stroke. Why: on
+campaign seed 12, #29 (a slider, the arm low near the floor), the stroke across the bar moved the slider
+3.4 cm along its rails, and the stroke along the rails, the IK held by the floor, only 1.1 cm; scored
+along each stroke's own direction, no probe reached 12 mm, and the trial ended ``no_motion``.
 """
 
 from __future__ import annotations
@@ -105,7 +109,8 @@ class CompliantProbe:
         directions: unit directions (world), probed in this order.
         distance_m: length of each stroke (the most the set point leaves ``p_start_world``).
         speed_m_s: peak set-point speed of a stroke (smooth law: the mean is 2/3 of it).
-        success_m: a direction wins when the measured grasp has moved this far along it from the start.
+        success_m: a stroke wins when the measured grasp has moved this far from the start (in any direction:
+            the part's free direction is the one the grasp moved in).
         dwell_s: time the set point rests at the far end of a stroke.
         t0: the time the probing starts.
         p_setpoint_world: where the set point is at ``t0`` (ahead of the stalled grasp, pulling along the
@@ -116,8 +121,9 @@ class CompliantProbe:
 
     :meth:`offset` is the set point's displacement from the start at time ``t``; :meth:`update` reports
     ``"probing"``, ``"moved"`` (:attr:`found` is the winning direction) or ``"exhausted"`` (every stroke
-    is over and none moved the part). :attr:`best_progress_m` is the most the grasp followed each
-    direction so far.
+    is over and none moved the part). :attr:`found` is the unit direction the grasp moved in during the
+    winning stroke (:attr:`found_index`), :attr:`best_progress_m` the farthest the grasp got from the start
+    during each stroke so far.
     """
 
     def __init__(self, p_start_world: np.ndarray, directions: list[np.ndarray], distance_m: float,
@@ -183,10 +189,11 @@ class CompliantProbe:
             return "probing"
         if k >= len(self.directions):
             return "exhausted"
-        progress = float((np.asarray(p_measured_world, dtype=float) - self.p_start) @ self.directions[k])
-        self.best_progress_m[k] = max(self.best_progress_m[k], progress)
-        if progress >= self.success_m:
-            self.found, self.found_index = self.directions[k], k
+        moved = np.asarray(p_measured_world, dtype=float) - self.p_start
+        distance = float(np.linalg.norm(moved))
+        self.best_progress_m[k] = max(self.best_progress_m[k], distance)
+        if distance >= self.success_m:
+            self.found, self.found_index = moved / distance, k
             return "moved"
         return "probing"
 

@@ -39,6 +39,11 @@ class OpeningConfig:
         gripper_close_time_s: time given to the gripper to close.
         grip_width_range_m: plausible gripper widths around the bar after closing; outside: grasp failed.
         approach_stiffness_nm_rad, opening_stiffness_nm_rad: joint impedance of the two stages.
+        stiffen_within_rad: a soft end stop in the impedance. Within this of a datasheet range's end, a
+            measured joint's stiffness rises linearly from the opening's to the approach's, reached at the
+            IK's margin (``ik.limit_margin_rad``). Why: a part that pulls the grasp along (a heavy bottom
+            flap falling open past the target) drags the soft wrist past its set point and into its range's
+            end (campaign seed 12, #201: joint 6, 100 N m/rad, 9 deg past a set point held at the margin).
         tcp_speed_m_s: speed of the grasp point along the estimated path, sets ``g_v``.
         max_rate_rad_s: cap on ``g_v`` for hinges whose axis passes close to the grasp.
         max_lead_m: the most the set point may lead the measured progress, along the path.
@@ -123,6 +128,7 @@ class OpeningConfig:
     grip_width_range_m: tuple[float, float] = (0.008, 0.05)
     approach_stiffness_nm_rad: tuple[float, ...] = APPROACH_STIFFNESS_NM_RAD
     opening_stiffness_nm_rad: tuple[float, ...] = OPENING_STIFFNESS_NM_RAD
+    stiffen_within_rad: float = float(np.deg2rad(8.0))
     tcp_speed_m_s: float = 0.06
     max_rate_rad_s: float = 0.4
     max_lead_m: float = 0.03
@@ -170,6 +176,10 @@ class OpeningConfig:
             k = np.asarray(getattr(self, name), dtype=float)
             if k.shape != (7,) or not np.all(np.isfinite(k)) or np.any(k < 0):
                 raise InputError(f"OpeningConfig.{name} must be 7 non-negative stiffnesses in N m/rad, got {k}")
+        if not (isinstance(self.stiffen_within_rad, (int, float)) and np.isfinite(self.stiffen_within_rad)
+                and self.ik.limit_margin_rad < self.stiffen_within_rad < np.pi):
+            raise InputError(f"OpeningConfig.stiffen_within_rad must be more than the IK's margin "
+                             f"({self.ik.limit_margin_rad!r} rad) and less than pi, got {self.stiffen_within_rad!r}")
         if not (isinstance(self.probe_dwell_s, (int, float)) and np.isfinite(self.probe_dwell_s)
                 and self.probe_dwell_s >= 0):
             raise InputError(f"OpeningConfig.probe_dwell_s must be a non-negative number, got {self.probe_dwell_s!r}")

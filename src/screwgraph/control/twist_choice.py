@@ -9,6 +9,14 @@ or ``explored`` (a translation along the direction that exploration found the gr
 The estimator orients ``theta`` from its first measurement towards the farthest one, i.e. opening, but on
 a short arc that orientation can flip; a set point that followed a flipped estimate would push the front
 shut, so once the grasp has moved the estimate is turned to agree with the measured motion.
+
+After an exploration the estimate rests on the probe's centimetre of motion, and there it can point
+anywhere: on campaign seed 12, #227 (a slider; the probe found its true direction to 1 deg), the estimate
+that followed was a hinge whose axis jumped from cycle to cycle and then a slide tilted 16 deg upwards;
+the grasp gained nothing for 1.2 s, the next exploration found nothing, and the trial ended
+``no_motion``. So the explored direction stays the guess while the estimate's direction at the grasp
+disagrees with it by more than :data:`EXPLORED_AGREEMENT_DEG`, until the grasp has moved
+:data:`EXPLORED_TRUST_M` from where the exploration ended.
 """
 
 from __future__ import annotations
@@ -19,10 +27,15 @@ from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import hinge_lever_m, measured_progress, twist_joint_type
 from screwgraph.control.prior_source import PriorGuess, pull_back_twist_world
 from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
-from screwgraph.screw import JointType
+from screwgraph.screw import JointType, point_velocity
 
 #: Only beyond this TCP displacement from the grasp does the measured motion say which way is opening.
 ORIENTATION_CHECK_M = 0.01
+#: After an exploration, an estimate whose direction at the grasp is farther than this from the explored
+#: direction is not followed ...
+EXPLORED_AGREEMENT_DEG = 30.0
+#: ... until the grasp has moved this far from where the exploration ended.
+EXPLORED_TRUST_M = 0.03
 
 
 class TwistChoice:
@@ -35,6 +48,8 @@ class TwistChoice:
 
     def __init__(self, fallback_twist: np.ndarray, fallback_source: str):
         self.fallback_twist, self.fallback_source = fallback_twist, fallback_source
+        #: Where the grasp was when the exploration ended (``explored`` fallback only).
+        self.explored_from: np.ndarray | None = None
 
     @classmethod
     def from_prior(cls, prior: PriorGuess | None, T_world_handle: np.ndarray) -> TwistChoice:
@@ -43,9 +58,11 @@ class TwistChoice:
         fallback = pull_back_twist_world(T_world_handle) if prior_twist is None else prior_twist
         return cls(fallback, "prior" if prior is not None and prior.prior is not None else "pull_back")
 
-    def follow_explored(self, direction_world: np.ndarray) -> None:
-        """Fall back to a translation along ``direction_world``, the direction exploration found free."""
+    def follow_explored(self, direction_world: np.ndarray, p_world_from: np.ndarray) -> None:
+        """Fall back to a translation along ``direction_world`` (unit), the direction exploration found
+        free, with the grasp at ``p_world_from`` when the exploration ended."""
         self.fallback_twist, self.fallback_source = np.concatenate([np.zeros(3), direction_world]), "explored"
+        self.explored_from = np.array(p_world_from, dtype=float)
 
     def choose(self, estimator: OnlineArticulationEstimator, T_world_grasp0: np.ndarray,
                T_world_grasp: np.ndarray) -> tuple[np.ndarray, str]:
@@ -57,7 +74,23 @@ class TwistChoice:
         if np.linalg.norm(T_world_grasp[:3, 3] - T_world_grasp0[:3, 3]) > ORIENTATION_CHECK_M and \
                 measured_progress(xi, T_world_grasp0, T_world_grasp) < 0.0:
             xi = -xi
+        if self._estimate_contradicts_exploration(xi, T_world_grasp[:3, 3]):
+            return self.fallback_twist, self.fallback_source
         return xi, "estimate"
+
+    def _estimate_contradicts_exploration(self, xi: np.ndarray, p_world: np.ndarray) -> bool:
+        """After an exploration, before the grasp has moved ``EXPLORED_TRUST_M``: does the estimate's direction
+        at the grasp disagree with the explored one by more than ``EXPLORED_AGREEMENT_DEG``?"""
+        if self.fallback_source != "explored" or self.explored_from is None:
+            return False
+        if np.linalg.norm(p_world - self.explored_from) >= EXPLORED_TRUST_M:
+            return False
+        velocity = point_velocity(xi, p_world)
+        speed = np.linalg.norm(velocity)
+        if speed == 0.0:
+            return True
+        explored = self.fallback_twist[3:]
+        return float(velocity @ explored) / speed < np.cos(np.deg2rad(EXPLORED_AGREEMENT_DEG))
 
 
 def schedule_units(xi_world: np.ndarray, p_world: np.ndarray, config: OpeningConfig) -> tuple[float, float, float]:
