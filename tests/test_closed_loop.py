@@ -68,7 +68,7 @@ def test_a_slider_the_guess_cannot_move_opens_after_compliant_exploration(front,
     assert result.front_kind == "slider"
     explored = [(t, e) for t, e in result.events if e.startswith("explore")]
     assert len(explored) == 2, result.events
-    assert "no progress along the" in explored[0][1] and "followed direction" in explored[1][1]
+    assert "no progress along the" in explored[0][1] and "the grasp moved" in explored[1][1]
     assert explored[1][0] - explored[0][0] < 4.0  # bounded: the release and at most two strokes here
     assert result.explorations == 1 and 0.0 < result.exploration_time_s <= explored[1][0] - explored[0][0] + 1e-9
     assert result.success, (result.failure, result.opened, result.events)
