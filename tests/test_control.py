@@ -803,3 +803,56 @@ def test_the_opening_stiffens_a_joint_near_its_range_end_and_only_there():
 def test_opening_config_rejects_a_bad_stiffening_band_with_what_was_wrong(value):
     with pytest.raises(InputError, match="OpeningConfig.stiffen_within_rad must be more than the IK's margin"):
         OpeningConfig(stiffen_within_rad=value)
+
+
+def _probed_controller(best_m: float, after_twist: np.ndarray):
+    from types import SimpleNamespace
+
+    resumed = []
+    estimator = SimpleNamespace(resolves=0, n_measurements=135)
+    estimator.solve_batch = lambda: setattr(estimator, "resolves", estimator.resolves + 1)
+    twist = SimpleNamespace(choose=lambda est, T0, T: (after_twist if est.resolves else np.r_[0, 0, 0, 1.0, 0, 0],
+                                                       "estimate"))
+    stall = SimpleNamespace(best_m=best_m, resume=lambda t, T: resumed.append(t))
+    controller = SimpleNamespace(config=OpeningConfig(), resolved_after_probing=False, _stall=stall,
+                                 xi_world=np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], estimator_cpu=CpuStopwatch(),
+                                 estimator=estimator, twist=twist, T_world_grasp0=np.eye(4), events=[],
+                                 _schedule=object())
+    return controller, resumed
+
+
+def test_an_exhausted_exploration_after_real_motion_re_solves_once_and_opens_on_when_the_path_changes():
+    """Campaign seed 13, #32: a prismatic estimate of a flap's arc stalled; the batch re-solve is the hinge."""
+    hinge = np.r_[0.0, 0.0, 1.0, np.cross([0.0, 0.3, 0.0], [0.0, 0.0, 1.0])]  # another type than the slide
+    p = np.eye(4)  # the grasp at the origin
+    controller, resumed = _probed_controller(0.043, hinge)
+    assert CompliantOpening._resolve_after_probing(controller, 5.0, p)
+    assert controller.estimator.resolves == 1 and resumed == [5.0] and controller._schedule is None
+    assert "re-solved the 135 measurements: revolute (was prismatic); opening on" in controller.events[-1][1]
+    assert not CompliantOpening._resolve_after_probing(controller, 6.0, p)  # once per opening
+    assert controller.estimator.resolves == 1
+    # Too little motion to re-solve: the part never really moved.
+    still, _ = _probed_controller(0.01, hinge)
+    assert not CompliantOpening._resolve_after_probing(still, 5.0, p) and still.estimator.resolves == 0
+    # The re-solve agrees with the stalled path (same type, direction within 30 deg): no motion after all.
+    agreeing, resumed = _probed_controller(0.043, np.r_[0.0, 0.0, 0.0, 0.95, 0.3, 0.0])
+    assert not CompliantOpening._resolve_after_probing(agreeing, 5.0, p)
+    assert agreeing.estimator.resolves == 1 and resumed == [] and agreeing.events == []
+
+
+def test_twists_differ_by_type_or_by_their_direction_at_the_grasp():
+    from screwgraph.control.compliant_opening import twist_directions_differ
+
+    p = np.array([0.3, 0.0, 0.0])
+    slide_x = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    hinge_z = np.r_[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # about z through the origin: at p it moves along +y
+    assert twist_directions_differ(slide_x, hinge_z, p)
+    assert not twist_directions_differ(slide_x, np.r_[0.0, 0.0, 0.0, 1.0, 0.5, 0.0], p)  # 27 deg apart
+    assert twist_directions_differ(slide_x, np.r_[0.0, 0.0, 0.0, 1.0, 0.6, 0.0], p)  # 31 deg apart
+    assert not twist_directions_differ(hinge_z, np.r_[0.0, 0.0, 1.0, 0.0, 0.1, 0.0], p)
+
+
+@pytest.mark.parametrize("value", [0.0, -0.02, float("nan")])
+def test_opening_config_rejects_a_bad_re_solve_distance_with_what_was_wrong(value):
+    with pytest.raises(InputError, match="OpeningConfig.resolve_after_probing_m must be a positive number"):
+        OpeningConfig(resolve_after_probing_m=value)

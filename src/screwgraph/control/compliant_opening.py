@@ -50,6 +50,19 @@ from screwgraph.robot_interface import RobotInterface
 from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.screw import point_velocity
 
+#: Two twists differ when their joint types do, or their directions at the grasp by more than this.
+DIFFERENT_DIRECTION_DEG = 30.0
+
+
+def twist_directions_differ(xi_a: np.ndarray, xi_b: np.ndarray, p_world: np.ndarray) -> bool:
+    """Whether the grasp at ``p_world`` would follow different paths: the types differ, or the directions of
+    its velocity under the two twists by more than :data:`DIFFERENT_DIRECTION_DEG`."""
+    if twist_joint_type(xi_a) is not twist_joint_type(xi_b):
+        return True
+    v_a, v_b = point_velocity(xi_a, p_world), point_velocity(xi_b, p_world)
+    norms = float(np.linalg.norm(v_a) * np.linalg.norm(v_b))
+    return norms == 0.0 or float(v_a @ v_b) / norms < np.cos(np.deg2rad(DIFFERENT_DIRECTION_DEG))
+
 
 def stiffness_near_range_ends(q_meas: np.ndarray, config: OpeningConfig) -> np.ndarray:
     """Per-joint stiffness for measured joints ``q_meas`` (N m/rad): the opening's, rising linearly to the
@@ -92,6 +105,8 @@ class CompliantOpening:
         #: Explorations started, and the simulated seconds spent probing.
         self.explorations = 0
         self.exploration_time_s = 0.0
+        #: Whether an exhausted exploration has re-solved the estimate (once per opening).
+        self.resolved_after_probing = False
         self.q_cmd: np.ndarray | None = None
         #: How far the IK's own pose was from the last set point (m).
         self.tracking_error_m = 0.0
@@ -257,6 +272,8 @@ class CompliantOpening:
         if state == "exhausted":
             best = 1000 * max(probe.best_progress_m)
             self.events.append((t, f"explore: no direction moved the part (best {best:.1f} mm)"))
+            if self._resolve_after_probing(t, T_world_grasp):
+                return False
             self._outcome = "no_motion"
             return True
         k, u = probe.found_index, probe.found
@@ -268,6 +285,30 @@ class CompliantOpening:
         self._stall.resume(t, T_world_grasp)
         self._schedule = None
         return False
+
+    def _resolve_after_probing(self, t: float, T_world_grasp: np.ndarray) -> bool:
+        """After real motion, nothing the probes tried moved the part: re-solve the estimate in batch once,
+        and open on if it now says something else (``OpeningConfig.resolve_after_probing_m``).
+
+        Why: on campaign seed 13, #32 (a top flap, the handle 12 cm from the hinge), the online estimate
+        turned prismatic after 4 cm of the arc; the pull along the chord stalled, the probes could not lift
+        the flap, and the trial ended ``no_motion`` although the batch estimate of the same measurements
+        was the hinge (tangent similarity 0.998)."""
+        c = self.config
+        if self.resolved_after_probing or self._stall.best_m < c.resolve_after_probing_m:
+            return False
+        self.resolved_after_probing = True
+        before = self.xi_world
+        with self.estimator_cpu:
+            self.estimator.solve_batch()
+            xi, _ = self.twist.choose(self.estimator, self.T_world_grasp0, T_world_grasp)
+        if not twist_directions_differ(before, xi, T_world_grasp[:3, 3]):
+            return False
+        self.events.append((t, f"explore: re-solved the {self.estimator.n_measurements} measurements: "
+                               f"{twist_joint_type(xi).value} (was {twist_joint_type(before).value}); opening on"))
+        self._stall.resume(t, T_world_grasp)
+        self._schedule = None
+        return True
 
     # --- the record -------------------------------------------------------------------------------
 

@@ -109,6 +109,10 @@ class OpeningConfig:
             when no direction moved, the no-motion rule above applies.
         explore_after_s, probe_distance_m, probe_speed_m_s, probe_success_m, probe_dwell_s,
             max_explorations: see above.
+        resolve_after_probing_m: when an exploration finds no direction but the grasp had moved this far
+            since the opening started, the estimate is re-solved in batch once, and the opening goes on if it
+            now gives another joint type or a direction at the grasp more than 30 deg from the stalled one
+            (``CompliantOpening._resolve_after_probing``); otherwise the opening ends ``no_motion``.
         explore_below_m: a stall before the grasp has moved this far is probed, not taken for an end stop:
             a wrong guess drags a part a little before it jams. Measured in the campaign's tuning trials
             (seed 0, trials 0-82, network prior): two sliding doors guessed as hinges moved 1 and 3 cm, then
@@ -152,6 +156,7 @@ class OpeningConfig:
     explore: bool = True
     explore_after_s: float = 1.0
     explore_below_m: float = 0.05
+    resolve_after_probing_m: float = 0.02
     probe_distance_m: float = 0.025
     probe_speed_m_s: float = 0.06
     probe_success_m: float = 0.012
@@ -167,6 +172,7 @@ class OpeningConfig:
                     "end_stop_tracking_m",
                     "tracking_timeout_s", "history_period_s", "mismatch_rms_m", "mismatch_check_every",
                     "max_forced_resolve_measurements", "stop_check_rms_m", "explore_after_s", "explore_below_m",
+                    "resolve_after_probing_m",
                     "probe_distance_m", "probe_speed_m_s", "probe_success_m")
         for name in positive:
             value = getattr(self, name)
