@@ -841,7 +841,7 @@ def test_an_exhausted_exploration_after_real_motion_re_solves_once_and_opens_on_
 
 
 def test_twists_differ_by_type_or_by_their_direction_at_the_grasp():
-    from screwgraph.control.compliant_opening import twist_directions_differ
+    from screwgraph.control.twist_choice import twist_directions_differ
 
     p = np.array([0.3, 0.0, 0.0])
     slide_x = np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]

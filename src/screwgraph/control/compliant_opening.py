@@ -44,24 +44,11 @@ from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import OpeningSchedule, measured_progress, target_pose, twist_joint_type
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.control.stall_watch import StallWatch
-from screwgraph.control.twist_choice import TwistChoice, schedule_units
+from screwgraph.control.twist_choice import TwistChoice, schedule_units, twist_directions_differ
 from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
 from screwgraph.robot_interface import RobotInterface
 from screwgraph.robots.iiwa14 import JOINT_LIMITS
 from screwgraph.screw import point_velocity
-
-#: Two twists differ when their joint types do, or their directions at the grasp by more than this.
-DIFFERENT_DIRECTION_DEG = 30.0
-
-
-def twist_directions_differ(xi_a: np.ndarray, xi_b: np.ndarray, p_world: np.ndarray) -> bool:
-    """Whether the grasp at ``p_world`` would follow different paths: the types differ, or the directions of
-    its velocity under the two twists by more than :data:`DIFFERENT_DIRECTION_DEG`."""
-    if twist_joint_type(xi_a) is not twist_joint_type(xi_b):
-        return True
-    v_a, v_b = point_velocity(xi_a, p_world), point_velocity(xi_b, p_world)
-    norms = float(np.linalg.norm(v_a) * np.linalg.norm(v_b))
-    return norms == 0.0 or float(v_a @ v_b) / norms < np.cos(np.deg2rad(DIFFERENT_DIRECTION_DEG))
 
 
 def stiffness_near_range_ends(q_meas: np.ndarray, config: OpeningConfig) -> np.ndarray:

@@ -36,6 +36,8 @@ ORIENTATION_CHECK_M = 0.01
 EXPLORED_AGREEMENT_DEG = 30.0
 #: ... until the grasp has moved this far from where the exploration ended.
 EXPLORED_TRUST_M = 0.03
+#: Two twists differ when their joint types do, or their directions at the grasp by more than this.
+DIFFERENT_DIRECTION_DEG = 30.0
 
 
 class TwistChoice:
@@ -85,12 +87,21 @@ class TwistChoice:
             return False
         if np.linalg.norm(p_world - self.explored_from) >= EXPLORED_TRUST_M:
             return False
-        velocity = point_velocity(xi, p_world)
-        speed = np.linalg.norm(velocity)
-        if speed == 0.0:
-            return True
-        explored = self.fallback_twist[3:]
-        return float(velocity @ explored) / speed < np.cos(np.deg2rad(EXPLORED_AGREEMENT_DEG))
+        return directions_disagree(point_velocity(xi, p_world), self.fallback_twist[3:], EXPLORED_AGREEMENT_DEG)
+
+
+def directions_disagree(v_a: np.ndarray, v_b: np.ndarray, max_angle_deg: float) -> bool:
+    """Whether two velocities point more than ``max_angle_deg`` apart (a zero one agrees with nothing)."""
+    norms = float(np.linalg.norm(v_a) * np.linalg.norm(v_b))
+    return norms == 0.0 or float(v_a @ v_b) / norms < np.cos(np.deg2rad(max_angle_deg))
+
+
+def twist_directions_differ(xi_a: np.ndarray, xi_b: np.ndarray, p_world: np.ndarray) -> bool:
+    """Whether the grasp at ``p_world`` would follow different paths: the types differ, or the directions of
+    its velocity under the two twists by more than :data:`DIFFERENT_DIRECTION_DEG`."""
+    if twist_joint_type(xi_a) is not twist_joint_type(xi_b):
+        return True
+    return directions_disagree(point_velocity(xi_a, p_world), point_velocity(xi_b, p_world), DIFFERENT_DIRECTION_DEG)
 
 
 def schedule_units(xi_world: np.ndarray, p_world: np.ndarray, config: OpeningConfig) -> tuple[float, float, float]:
