@@ -25,6 +25,13 @@ def test_a_trial_is_a_function_of_the_seed_and_its_index():
     assert kinds == list(FRONT_KINDS) * 2  # every kind the same share
 
 
+def test_a_switch_off_from_its_default_is_in_the_spec_and_the_defaults_leave_older_specs_as_they_were():
+    plain = campaign_trial(3, 17, foreign=False)
+    assert not {"tilt_flaps", "stand_again", "push_flaps"} & set(plain)
+    assert campaign_trial(3, 17, foreign=False, push_flaps=False) == {**plain, "push_flaps": False}
+    assert campaign_trial(3, 17, foreign=False, stand_again=False) == {**plain, "stand_again": False}
+
+
 def test_every_row_of_every_kind_comes_up_and_the_target_is_of_its_kind():
     specs = [campaign_trial(1, i, foreign=False) for i in range(120)]
     rows = {(s["kind"], s["row"]) for s in specs}
@@ -160,3 +167,18 @@ def test_a_second_stance_is_classed_by_what_its_own_approach_did_and_counted(tmp
     assert summary["second_stances"] == 3 and summary["second_stances_opened"] == 1
     assert "Stood again after the opening left the workspace (carried back, let go, moved, grasped again): 3 " \
            "trials, 1 of them opened." in (tmp_path / "report.md").read_text()
+
+
+def test_a_push_after_the_opening_left_the_workspace_is_counted_and_a_failed_one_classed(tmp_path):
+    first = [[1.0, "approach"], [2.0, "open"], [5.0, "failed: unreachable"], [5.0, "push: release"]]
+    pushed = _record(0, True, events=first + [[9.0, "push: done"]],
+                     push={"pushed": True, "summary": "push the flap 15 deg on ...: pushed 16 deg", "failure": None})
+    pushed_short = _record(1, False, "unreachable", events=first + [[9.0, "push failed: the flap stopped"]],
+                           push={"pushed": True, "summary": "...", "failure": "the flap stopped after 3 deg"})
+    not_pushed = _record(2, False, "unreachable", events=first[:3], push={"pushed": False, "reason": "not a flap"})
+    assert failure_class(pushed_short) == failure_class(not_pushed) == "left the workspace"
+    summary = write_report([pushed, pushed_short, not_pushed], tmp_path,
+                           {"seed": 0, "prior": "none", "grasp": "site", "trials": 3, "runs": []})
+    assert summary["pushes"] == 2 and summary["pushes_opened"] == 1
+    assert "Let go and pushed a flap on from above after the opening left the workspace: 2 trials, 1 of them " \
+           "opened." in (tmp_path / "report.md").read_text()

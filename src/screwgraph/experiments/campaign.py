@@ -47,19 +47,20 @@ def read_records(out: Path) -> list[dict]:
 
 
 def _check_same_campaign(records: list[dict], seed: int, prior: str, grasp: str, foreign: bool, out: Path,
-                         tilt_flaps: bool = False, stand_again: bool = True) -> None:
+                         tilt_flaps: bool = False, stand_again: bool = True, push_flaps: bool = True) -> None:
     """Every stored trial must be the trial this campaign would run at its index (same seed, prior, grasp,
     foreign objects on or off, the same packages installed)."""
     from screwgraph.experiments.campaign_trials import campaign_trial
 
     for r in records:
         spec = r.get("spec", {})
-        if spec != campaign_trial(seed, r["index"], prior, grasp, foreign, tilt_flaps, stand_again):
+        if spec != campaign_trial(seed, r["index"], prior, grasp, foreign, tilt_flaps, stand_again, push_flaps):
             raise InputError(f"{out / TRIALS_FILE} holds trials of another campaign (trial {r['index']}: seed "
                              f"{spec.get('seed')}, prior {spec.get('prior')!r}, grasp {spec.get('grasp')!r}, "
                              f"{spec.get('source')}, tilt_flaps {bool(spec.get('tilt_flaps', False))}, stand_again "
-                             f"{bool(spec.get('stand_again', True))}); use another --out, or the same --seed, --prior, "
-                             "--grasp and --no-foreign (and --tilt-flaps and --no-stand-again or not), with the same "
+                             f"{bool(spec.get('stand_again', True))}, push_flaps {bool(spec.get('push_flaps', True))}); "
+                             "use another --out, or the same --seed, --prior, --grasp and --no-foreign (and "
+                             "--tilt-flaps, --no-stand-again and --no-push-flaps or not), with the same "
                              "object packages installed, to resume it")
 
 
@@ -159,13 +160,14 @@ def run_ray(specs: list[dict], address: str, folder: str, on_record: Callable[[d
 def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "network", grasp: str = "view",
                  workers: int | None = None, ray_address: str | None = None, foreign: bool = True,
                  progress: bool = True, indices: Iterable[int] | None = None, tilt_flaps: bool = False,
-                 stand_again: bool = True) -> dict:
+                 stand_again: bool = True, push_flaps: bool = True) -> dict:
     """Run (or resume) a campaign into ``out``; returns its summary (also written with the report).
 
     ``indices``: run only these trials of the campaign (e.g. to run some again after a fix) instead of
     ``range(trials)``. ``tilt_flaps``: every trial offers a flap's grasp turned from above
     (``TrialConfig.tilt_flaps``). ``stand_again`` False: no trial stands again after its opening left
-    the workspace (``TrialConfig.stand_again``).
+    the workspace (``TrialConfig.stand_again``). ``push_flaps`` False: no trial lets go and pushes a flap
+    on from above after its opening left the workspace (``TrialConfig.push_flaps``).
     """
     from screwgraph.experiments.campaign_report import write_report
     from screwgraph.experiments.campaign_trials import campaign_trial
@@ -174,10 +176,11 @@ def run_campaign(trials: int, out: str | Path, seed: int = 0, prior: str = "netw
     out.mkdir(parents=True, exist_ok=True)
     _end_with_newline(out / TRIALS_FILE)
     records = read_records(out)
-    _check_same_campaign(records, seed, prior, grasp, foreign, out, tilt_flaps, stand_again)
+    _check_same_campaign(records, seed, prior, grasp, foreign, out, tilt_flaps, stand_again, push_flaps)
     done = {r["index"] for r in records}
     wanted = list(range(trials) if indices is None else indices)
-    specs = [campaign_trial(seed, i, prior, grasp, foreign, tilt_flaps, stand_again) for i in wanted if i not in done]
+    specs = [campaign_trial(seed, i, prior, grasp, foreign, tilt_flaps, stand_again, push_flaps)
+             for i in wanted if i not in done]
     workers = workers or min(2, os.cpu_count() or 1)
     done_wanted = [r for r in records if r["index"] in set(wanted)]
     bar = ProgressBar(len(wanted), len(done_wanted), sum(bool(r.get("success")) for r in done_wanted)) \
@@ -236,6 +239,8 @@ def add_parser(sub) -> None:
                         "docs/campaign.md, fifth round)")
     p.add_argument("--no-stand-again", action="store_true",
                    help="no second stance after an opening that left the workspace (on by default)")
+    p.add_argument("--no-push-flaps", action="store_true",
+                   help="no push from above to finish a flap whose opening left the workspace (on by default)")
     p.add_argument("--report-only", action="store_true",
                    help="write the report of the trials already in --out (all of them; --trials is ignored)")
     p.add_argument("--out", default="results/campaign", help="folder for trials.jsonl, report.md and the plots")
@@ -259,7 +264,7 @@ def run_from_args(args) -> int:
     else:
         summary = run_campaign(args.trials, args.out, args.seed, args.prior, args.grasp, args.workers, args.ray,
                                foreign=not args.no_foreign, tilt_flaps=args.tilt_flaps,
-                               stand_again=not args.no_stand_again)
+                               stand_again=not args.no_stand_again, push_flaps=not args.no_push_flaps)
     print(summary["headline"])
     print(f"wrote {Path(args.out) / 'report.md'}, outcomes.png, failures.png and summary.json")
     return 0

@@ -85,6 +85,8 @@ def summarise(records: list[dict]) -> dict:
         "velocity_violations": sum(int(r.get("velocity_violations") or 0) for r in records),
         "second_stances": sum(1 for r in records if _stood_again(r)),
         "second_stances_opened": sum(1 for r in records if _stood_again(r) and r.get("success")),
+        "pushes": sum(1 for r in records if _pushed(r)),
+        "pushes_opened": sum(1 for r in records if _pushed(r) and r.get("success")),
         "sim_time_s": sum(float(r.get("sim_time_s") or 0.0) for r in records),
         "cpu_time_s": sum(float(r.get("cpu_time_s") or 0.0) for r in records),
     }
@@ -94,6 +96,12 @@ def _stood_again(record: dict) -> bool:
     """Whether the trial stood again after its opening left the workspace (trials/restand_step.py)."""
     stance = record.get("second_stance")
     return bool(stance) and stance.get("reason") is None
+
+
+def _pushed(record: dict) -> bool:
+    """Whether the trial let go and pushed a flap on after its opening left the workspace (trials/push_step.py)."""
+    push = record.get("push")
+    return bool(push) and bool(push.get("pushed"))
 
 
 def write_report(records: list[dict], out: Path, meta: dict) -> dict:
@@ -124,7 +132,9 @@ def write_report(records: list[dict], out: Path, meta: dict) -> dict:
     lines += ["", "## Failure taxonomy", "", "| class | what it means | trials |", "|---|---|---|"]
     lines += [f"| {cls} | {meaning} | {s['failures'].get(cls, 0)} |" for cls, meaning in FAILURE_CLASSES.items()]
     lines += ["", f"Stood again after the opening left the workspace (carried back, let go, moved, grasped again): "
-              f"{s['second_stances']} trials, {s['second_stances_opened']} of them opened."]
+              f"{s['second_stances']} trials, {s['second_stances_opened']} of them opened.", "",
+              f"Let go and pushed a flap on from above after the opening left the workspace: {s['pushes']} trials, "
+              f"{s['pushes_opened']} of them opened."]
     failed = [r for r in records if not r.get("success")]
     if failed:
         lines += ["", "Every failed trial (index, kind, class, the last events or the error):", ""]

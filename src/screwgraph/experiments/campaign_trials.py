@@ -49,18 +49,22 @@ CAMERA_AHEAD_M, CAMERA_SIDE_M, CAMERA_HEIGHT_M = 1.1, 0.5, 1.3
 
 
 def campaign_trial(seed: int, index: int, prior: str = "network", grasp: str = "view",
-                   foreign: bool = True, tilt_flaps: bool = False, stand_again: bool = True) -> dict:
+                   foreign: bool = True, tilt_flaps: bool = False, stand_again: bool = True,
+                   push_flaps: bool = True) -> dict:
     """The trial ``index`` of the campaign ``seed`` as a JSON-ready dict (what :func:`run_campaign_trial` runs).
 
-    ``tilt_flaps`` (``TrialConfig.tilt_flaps``) is in the dict only when True, and ``stand_again``
-    (``TrialConfig.stand_again``) only when False, so that the specs of the campaigns run before they
-    existed stay the same (run again, those trials now stand again)."""
+    ``tilt_flaps`` (``TrialConfig.tilt_flaps``) is in the dict only when True, and ``stand_again`` and
+    ``push_flaps`` (``TrialConfig.stand_again``, ``TrialConfig.push_flaps``) only when False, so that the
+    specs of the campaigns run before they existed stay the same (run again, those trials now stand again
+    and push flaps)."""
     rng = np.random.default_rng([seed, index])
     spec = {"seed": int(seed), "index": int(index), "prior": prior, "grasp": grasp}
     if tilt_flaps:
         spec["tilt_flaps"] = True
     if not stand_again:
         spec["stand_again"] = False
+    if not push_flaps:
+        spec["push_flaps"] = False
     if foreign and index % FOREIGN_EVERY == FOREIGN_EVERY - 1:
         from screwgraph.world.registry_objects import available_registry_objects
 
@@ -203,7 +207,8 @@ def run_campaign_trial(spec: dict, folder: str | None = None) -> dict:
                 grasp = {"grasp": "site", "site_frame": True} if "handle_site" in keywords else {"grasp": "view"}
         config = TrialConfig(prior=spec["prior"], base="mobile", seed=spec["seed"] * 100_000 + spec["index"],
                              tilt_flaps=bool(spec.get("tilt_flaps", False)),
-                             stand_again=bool(spec.get("stand_again", True)), **grasp, **keywords)
+                             stand_again=bool(spec.get("stand_again", True)),
+                             push_flaps=bool(spec.get("push_flaps", True)), **grasp, **keywords)
         result = run_trial(config).to_json_dict()
         result.pop("history", None)
         record.update(result, error=None)

@@ -68,6 +68,9 @@ def add_parser(sub) -> None:
     p.add_argument("--no-stand-again", action="store_true",
                    help="with --base mobile: fail 'unreachable' where the opening leaves the workspace instead "
                         "of carrying the part back and standing where the estimated path is reachable")
+    p.add_argument("--no-push-flaps", action="store_true",
+                   help="with --base mobile: fail 'unreachable' where a bottom flap's opening leaves the "
+                        "workspace instead of letting go and pressing it on from above (docs/simulation.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object (stable keys, see docs/cli.md)")
     p.add_argument("--video", default=None, help="write an animated GIF of the trial (and a PNG of the estimate)")
@@ -130,8 +133,12 @@ def trial_config_from_args(args):
         raise InputError("--tilt-flaps needs --base mobile: the base placement chooses the grasp's tilt")
     if args.no_stand_again and args.base != "mobile":
         raise InputError("--no-stand-again needs --base mobile: only the mobile base stands again")
+    if args.no_push_flaps and args.base != "mobile":
+        raise InputError("--no-push-flaps needs --base mobile: only the mobile base sees the part's points it "
+                         "pushes on")
     common = dict(prior=args.prior, click_uv=parse_click(args.click), grasp=args.grasp, base=args.base,
-                  tilt_flaps=args.tilt_flaps, stand_again=not args.no_stand_again, seed=args.seed)
+                  tilt_flaps=args.tilt_flaps, stand_again=not args.no_stand_again,
+                  push_flaps=not args.no_push_flaps, seed=args.seed)
     if args.object is None:
         for flag in ("handle_site", "handle_point", "joint", "object_pose", "site_frame"):
             if getattr(args, flag) not in (None, False):

@@ -178,6 +178,22 @@ def run_trial(config: TrialConfig = TrialConfig(),
                 stances.append((controller, estimator))
                 second_stance["summary"] = (f"stood again for {plan.guess.description}: "
                                             f"{plan.record['base']['summary']}")
+        push_record, push_events = None, []
+        if config.push_flaps and controller.failure == "unreachable" and controller.T_world_grasp0 is not None \
+                and (second_stance is None or "summary" not in second_stance) \
+                and not (scorer.slipped or scorer.grasp_lost):
+            from screwgraph.trials.push_step import finish_record, plan_flap_push
+
+            push_record, push = plan_flap_push(estimator.estimate(covariance=False), controller, seen,
+                                               config.target_rad)
+            if push is not None:
+                t_push0 = world.robot.time_s()
+                while not push.finished and world.robot.time_s() - t_push0 < config.time_limit_s:
+                    q_prev = push.q_cmd
+                    push.cycle()
+                    scorer.watch_arm(push.q_cmd, q_prev, config.controller.dt_s)
+                    frames.cycle(world)
+                push_record, push_events = finish_record(push_record, push), push.events
         sim_time = world.robot.time_s() - t_trial0  # with the network prior's camera step, if any
         estimate = estimator.estimate(covariance=False)
         target, unit = trial_target(world, front, config, None if estimate is None else estimate.joint_type)
@@ -237,9 +253,9 @@ def run_trial(config: TrialConfig = TrialConfig(),
         object_pose=None if placement is None else [*map(float, placement.position_world_m), float(placement.yaw_deg)],
         object_placement=None if placement is None else ("given" if config.object_pose is not None else "automatic"),
         notes=notes, events=list(seen.events) + list(stances[0][0].events) + list(return_events)
-        + [e for c, _ in stances[1:] for e in c.events], history=[h for c, _ in stances for h in c.history],
+        + [e for c, _ in stances[1:] for e in c.events] + list(push_events), history=[h for c, _ in stances for h in c.history],
         vision=None if observation is None else observation.record, grasp=grasp_record, base=base_record,
-        second_stance=second_stance)
+        second_stance=second_stance, push=push_record)
 
 
 def _estimator(config: TrialConfig, guess) -> OnlineArticulationEstimator:

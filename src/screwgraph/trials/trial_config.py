@@ -78,6 +78,9 @@ class TrialConfig:
         stand_again: with ``base='mobile'``: when the opening leaves the workspace half-way, carry the part
             back, let go, stand where the estimated path is reachable and open again, once
             (:mod:`~screwgraph.trials.restand_step`); False: the trial fails ``unreachable`` there.
+        push_flaps: with a grasp from the view: when the opening of a flap that falls towards the robot
+            leaves the workspace and no second stance is taken, let go and press the flap on from above
+            along the estimated arc (:mod:`~screwgraph.trials.push_step`); False: the trial fails there.
         clear_of_view: with ``base='mobile'`` and a grasp from the view: the base placement keeps the arm
             clear of what the camera saw (the scene's points, and the part's face as each predicted path
             moves it: :func:`~screwgraph.trials.base_step.view_obstacles`); False: only of the part's face
@@ -128,6 +131,7 @@ class TrialConfig:
     base: str = "fixed"
     tilt_flaps: bool = False
     stand_again: bool = True
+    push_flaps: bool = True
     clear_of_view: bool = True
     clear_view: bool = True
     seed: int = 0
@@ -166,7 +170,7 @@ class TrialConfig:
             raise InputError(f"unknown grasp source {self.grasp!r}; use one of {', '.join(GRASP_SOURCES)}")
         if self.base not in BASES:
             raise InputError(f"unknown base {self.base!r}; use one of {', '.join(BASES)}")
-        for name in ("tilt_flaps", "stand_again", "clear_of_view"):
+        for name in ("tilt_flaps", "stand_again", "push_flaps", "clear_of_view"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"TrialConfig.{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.clear_view, bool):

@@ -63,6 +63,7 @@ class TrialResult:
     grasp: dict | None = None  # grasp 'view': the grasp from the view (shape, size) and its errors from the site
     base: dict | None = None  # base 'mobile': where it stood and why (trials/base_step.py)
     second_stance: dict | None = None  # base 'mobile': whether it stood again, where and why (trials/restand_step.py)
+    push: dict | None = None  # after an unreachable opening: whether the flap was pushed on (trials/push_step.py)
     events: list = field(default_factory=list)  # (t, phase or event)
     history: list = field(default_factory=list)  # dicts: t, joint_type, twist, theta, type_probabilities,
     #                                              n_measurements, twist_source, theta_target, opened (truth)
@@ -111,6 +112,8 @@ class TrialResult:
             lines.append(self.base["summary"])
         if self.second_stance is not None:
             lines.append(self.second_stance.get("summary") or f"did not stand again: {self.second_stance['reason']}")
+        if self.push is not None:
+            lines.append(self.push.get("summary") or f"did not push the flap on: {self.push['reason']}")
         lines.append(f"{self.front} ({self.front_kind}), prior {self.prior}: {outcome} {scale * self.opened:.1f}"
                      f"{estimated} of {scale * self.target:.1f} {unit}; estimate {self.joint_type_est} (true "
                      f"{self.joint_type_true}), tangent similarity {similarity}; {self.sim_time_s:.1f} s simulated "

@@ -1,0 +1,448 @@
+"""Finish a bottom flap's opening by pushing it down from above, once the grasp has left the workspace.
+
+Usage (after an :class:`~screwgraph.control.opening_controller.OpeningController` failed ``unreachable``
+with a revolute estimate)::
+
+    plan = plan_push(xi_world, T_world_grasp0, T_world_grasp_now, part_points_world, target_rad)
+    if plan.contact is not None:             # else plan.reason says why not
+        push = PushFinish(robot, kinematics, plan, q_cmd, config)
+        if push.feasible:                    # IK reaches every waypoint and the push's arc (checked first)
+            while not push.finished:
+                push.cycle()
+
+Why: a bottom flap (hinged at its lower edge) turns its face towards the floor as it opens. A handle low
+on it ends under the flap, near the floor, and the gripper holding it ends under the handle pointing up:
+campaign seeds 10-13 lost 60 of 152 bottom flaps that way (``unreachable`` at 27-56 deg of a 56-60 deg
+target; of the low ones with a vertical bar, 5 of 46 opened), and no base pose or grasp turned about the
+bar or the closing axis keeps the rest of the path inside the workspace (docs/campaign.md). A person
+opens such a flap the same way the robot starts (pulling the handle) and finishes it by pressing the
+top of the flap down. By then the estimator knows the hinge. So the robot lets go, backs off, moves
+round the flap's free edge (from the view: the part's farthest points from the estimated hinge, near
+the handle) and presses the flap's inner face near that edge, the gripper closed and pointing down (or
+tilted away from the arm, ``tilts_deg``), along the estimated arc until the estimate says the flap is
+``overshoot_rad`` past the target. Every pose is checked by IK before the grasp lets go.
+
+Phases (:data:`PHASES`): ``release`` (the gripper opens at the last set point), ``back_off`` (back along
+the approach, and along a bar that runs towards the edge: ``back_offs_m``), ``round_edge`` (beyond the
+free edge, outer side, the gripper turned halfway), ``over_edge`` (beyond it, inner side, in the press's
+orientation: a joint-space move, :data:`JOINT_PHASES`), ``descend`` (above the contact), ``push`` (the
+arc, the set point ``press_m`` into the face, never more than ``max_lead_rad`` ahead of the measured
+contact), ``lift``, then ``done``; or ``failed`` (the set point stayed ``tracking_limit_m`` off its target
+for ``tracking_timeout_s``, a pose was not reached, or the push stalled for ``stall_time_s``). The moves
+round the edge run at the approach's stiffness, the push at the opening's.
+
+What is measured while pushing is the contact's progress: the angle about the estimated axis of the
+pads' tips, from where the push began. It is the robot's own measure, assuming contact; the estimator
+gets no more poses (the pads are not holding anything).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from screwgraph.control.differential_ik import DifferentialIK, pose_error
+from screwgraph.control.grasp_motions import CartesianMove, JointMove, offset_along_approach
+from screwgraph.control.opening_config import OpeningConfig
+from screwgraph.control.opening_schedule import exp_twist_matrix, measured_progress
+from screwgraph.control.robot_kinematics import RobotKinematics
+from screwgraph.errors import InputError
+from screwgraph.robots.iiwa14 import PAD_HALF_SIZE_M
+from screwgraph.screw import normalize_twist
+
+__all__ = ["PHASES", "PushConfig", "PushFinish", "PushPlan", "plan_push", "pressing_rotation"]
+
+PHASES = ("release", "back_off", "round_edge", "over_edge", "descend", "push", "lift", "done", "failed")
+
+#: The phases that move in joint space to the configuration the check solved for: going over the free edge
+#: turns the gripper from the grasp's orientation to the press's (100-150 deg), which a straight TCP line
+#: tracks only with the wrist lagging 16 cm behind (seed 13 #9, replayed).
+JOINT_PHASES = ("over_edge",)
+
+#: From the TCP (the pads' centre) to the closed pads' tips, along the approach axis (m).
+TIP_OFFSET_M = PAD_HALF_SIZE_M[2]
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """When and how the opening is finished by pushing. Lengths in metres, angles in radians."""
+
+    max_axis_tilt_rad: float = math.radians(30.0)
+    """the estimated hinge must be within this of horizontal (a flap)"""
+    min_down_fraction: float = 0.3
+    """pressing down must move the contact along the opening at least this much per unit (a bottom flap)"""
+    edge_inset_m: float = 0.04
+    """the contact lies this far in from the free edge (the pads' half-width and a margin)"""
+    edge_band_m: float = 0.06
+    """the free edge is sought among the part's points within this of the handle, along the hinge"""
+    min_lever_m: float = 0.10
+    """the contact must lie at least this far from the estimated hinge (a short lever needs a large force)"""
+    face_tolerance_m: float = 0.01
+    """the part's points within this of the fitted face plane are the face (the handle's are not)"""
+    panel_thickness_m: float = 0.02
+    """assumed thickness of the flap: the inner face lies this far behind the seen outer face"""
+    back_offs_m: tuple[tuple[float, float], ...] = ((0.06, 0.0), (0.04, 0.0), (0.04, 0.05))
+    """how the open gripper leaves the bar, tried in turn: (back along its approach, along the bar towards the
+    free edge). The pads' tips clear the bar from 4 cm back; sliding along a bar that runs towards the free
+    edge (a vertical bar on a flap) also lifts the gripper off the floor, and 5 cm stays short of the leg of
+    a bar 15 cm or longer (the pads are 2.2 cm wide)"""
+    tilts_deg: tuple[float, ...] = (0.0, 20.0, 40.0, 60.0)
+    """the pressing gripper's tilts from pointing down, away from the arm, tried in turn"""
+    clearance_m: float = 0.10
+    """how far round the free edge the gripper passes, and how far above the contact it starts down"""
+    press_m: float = 0.015
+    """the push's set point lies this far into the face: the impedance's press"""
+    overshoot_rad: float = math.radians(6.0)
+    """the push ends this far past the target (by the robot's measure)"""
+    push_speed_m_s: float = 0.05
+    move_speed_m_s: float = 0.12
+    move_speed_rad_s: float = 0.8
+    max_lead_rad: float = math.radians(8.0)
+    stall_time_s: float = 3.0
+    stall_progress_rad: float = math.radians(1.0)
+
+    def __post_init__(self):
+        for name, value in vars(self).items():
+            if name in ("back_offs_m", "tilts_deg"):
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise InputError(f"PushConfig.{name} must be a positive number, got {value!r}")
+        def distance(v):
+            return isinstance(v, (int, float)) and 0.0 <= v < 0.5
+
+        if not self.back_offs_m or not all(isinstance(b, tuple) and len(b) == 2 and distance(b[0]) and distance(b[1])
+                                           and b[0] + b[1] > 0.0 for b in self.back_offs_m):
+            raise InputError("PushConfig.back_offs_m must be pairs (back, along the bar) of distances from 0 to "
+                             f"0.5 m, not both 0, got {self.back_offs_m!r}")
+        if not self.tilts_deg or not all(isinstance(v, (int, float)) and 0.0 <= v <= 80.0 for v in self.tilts_deg):
+            raise InputError(f"PushConfig.tilts_deg must be angles from 0 to 80 deg, got {self.tilts_deg!r}")
+        if self.min_down_fraction >= 1.0:
+            raise InputError(f"PushConfig.min_down_fraction must be below 1, got {self.min_down_fraction!r}")
+
+
+@dataclass(frozen=True)
+class PushPlan:
+    """Where to push (:func:`plan_push`): all None but ``reason`` when the push does not apply."""
+
+    reason: str
+    xi_world: np.ndarray | None = None  # the estimate, normalised, signed so that the opening is positive
+    theta_now_rad: float = 0.0  # the estimated opening when the grasp let go
+    push_rad: float = 0.0  # how much farther the contact must turn
+    contact: np.ndarray | None = None  # on the inner face, near the free edge, now (world, m)
+    edge: np.ndarray | None = None  # the free edge beside it, now
+    radial: np.ndarray | None = None  # unit, from the hinge towards the edge, now
+    normal: np.ndarray | None = None  # unit, the outer face's normal, now
+    T_world_grasp_now: np.ndarray | None = None
+
+
+def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarray, part_points_world,
+              target_rad: float, config: PushConfig = PushConfig()) -> PushPlan:
+    """Where a push finishes the opening, from the estimate and the part's points as the camera saw them
+    before the opening (closed); see the module docstring. ``reason`` says why not, or what was planned."""
+    xi = np.asarray(xi_world, dtype=float)
+    if xi.shape != (6,) or not np.all(np.isfinite(xi)):
+        raise InputError(f"xi_world must be 6 finite numbers, got {xi_world!r}")
+    if not (math.isfinite(target_rad) and target_rad > 0.0):
+        raise InputError(f"target_rad must be a positive angle, got {target_rad!r}")
+    if np.linalg.norm(xi[:3]) < 1e-6:
+        return PushPlan("the estimate is not a hinge")
+    xi, _ = normalize_twist(xi)
+    w = xi[:3]
+    if abs(w[2]) > math.sin(config.max_axis_tilt_rad):
+        return PushPlan(f"the estimated hinge is {math.degrees(math.asin(min(1.0, abs(w[2])))):.0f} deg from "
+                        "horizontal: not a flap")
+    theta = measured_progress(xi, T_world_grasp0, T_world_grasp_now)
+    if theta < 0.0:
+        xi, w, theta = -xi, -w, -theta
+    push = target_rad + config.overshoot_rad - theta
+    if push <= config.overshoot_rad:
+        return PushPlan(f"the estimate says it opened {math.degrees(theta):.0f} deg, the target reached")
+    points = np.asarray(part_points_world, dtype=float).reshape(-1, 3)
+    points = points[np.all(np.isfinite(points), axis=1)]
+    if len(points) < 10:
+        return PushPlan("too few points of the part were seen to find its free edge")
+    q = np.cross(w, xi[3:])  # the axis point nearest the origin (|w| = 1)
+    p_h = T_world_grasp0[:3, 3]
+    s_h = (p_h - q) @ w
+    rel = points - q
+    band = np.abs(rel @ w - s_h) < config.edge_band_m
+    if band.sum() < 10:
+        return PushPlan("the part's points beside the handle were not seen")
+    # The face's normal (the plane through the points, fitted again without those off it: the handle),
+    # out towards the handle and square to the hinge.
+    face_points = points[band]
+    for _ in range(2):
+        centre = np.median(face_points, axis=0)
+        normal0 = np.linalg.svd(face_points - face_points.mean(axis=0), full_matrices=False)[2][-1]
+        on_face = np.abs((points[band] - centre) @ normal0) < config.face_tolerance_m
+        if on_face.sum() >= 10:
+            face_points = points[band][on_face]
+    normal0 = normal0 - (normal0 @ w) * w
+    normal0 /= np.linalg.norm(normal0)
+    if normal0 @ (p_h - centre) < 0.0:
+        normal0 = -normal0
+    band = band & (np.abs(rel @ normal0 - np.median(face_points - q, axis=0) @ normal0) < config.face_tolerance_m)
+    radial0 = np.cross(normal0, w)
+    if radial0 @ (p_h - q) < 0.0:
+        radial0 = -radial0
+    r_edge = float(np.max(rel[band] @ radial0))
+    face = float(np.median(rel[band] @ normal0))
+    if r_edge - config.edge_inset_m < config.min_lever_m:
+        return PushPlan(f"the free edge ({r_edge:.2f} m from the hinge) is too near the hinge to push")
+    base = q + s_h * w
+    edge0 = base + r_edge * radial0 + face * normal0
+    contact0 = base + (r_edge - config.edge_inset_m) * radial0 + (face - config.panel_thickness_m) * normal0
+    T = exp_twist_matrix(xi, theta)
+    R = T[:3, :3]
+    contact, edge = R @ contact0 + T[:3, 3], R @ edge0 + T[:3, 3]
+    radial, normal = R @ radial0, R @ normal0
+    tangent = np.cross(w, contact - q)  # the contact's velocity per radian: its distance from the hinge long
+    down = -float(tangent[2]) / max(float(np.linalg.norm(tangent)), 1e-9)
+    if down < config.min_down_fraction:
+        return PushPlan("pressing down would not open it (not a bottom flap, or not open far enough)")
+    return PushPlan(f"push the flap {math.degrees(push):.0f} deg on from the estimated {math.degrees(theta):.0f}",
+                    xi_world=xi, theta_now_rad=float(theta), push_rad=float(push), contact=contact, edge=edge,
+                    radial=radial, normal=normal, T_world_grasp_now=np.array(T_world_grasp_now, dtype=float))
+
+
+def pressing_rotation(axis_world: np.ndarray, away_world: np.ndarray, tilt_rad: float) -> np.ndarray:
+    """A TCP rotation with z pointing at the floor turned by ``tilt_rad`` towards the horizontal direction
+    ``away_world`` (away from the arm: the wrist then stays nearer its base), x square to it and as near
+    ``axis_world`` (the hinge) as that allows."""
+    away = np.array([away_world[0], away_world[1], 0.0])
+    away /= np.linalg.norm(away)
+    z = math.cos(tilt_rad) * np.array([0.0, 0.0, -1.0]) + math.sin(tilt_rad) * away
+    x = np.asarray(axis_world, dtype=float) - (np.asarray(axis_world, dtype=float) @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+class PushFinish:
+    """Let go, go round the free edge and press the flap on along the estimated arc: see the module docstring.
+
+    Args:
+        robot: the arm, holding the handle.
+        kinematics: its forward kinematics.
+        plan: from :func:`plan_push`, with a contact.
+        q_cmd: the last set point of the opening.
+        opening: the opening's settings (rate, stiffness, IK, tracking limits, gripper time).
+        config: the push's settings.
+
+    :attr:`feasible` says whether IK reached every pose of the push for one of the back-offs
+    (``back_off_m``) and the gripper's tilts from pointing down (``tilts_deg``), tried in that order
+    before the grasp lets go; :attr:`tilt_deg` is the one chosen, :attr:`infeasible_reason` why none.
+    """
+
+    def __init__(self, robot, kinematics: RobotKinematics, plan: PushPlan, q_cmd: np.ndarray,
+                 opening: OpeningConfig = OpeningConfig(), config: PushConfig = PushConfig()):
+        if plan.contact is None:
+            raise InputError(f"nothing to push: {plan.reason}")
+        self.robot, self.kinematics, self.plan, self.opening, self.config = robot, kinematics, plan, opening, config
+        self.ik = DifferentialIK(kinematics, opening.ik)
+        self.q_cmd = np.asarray(q_cmd, dtype=float)
+        self.phase, self.failure = "release", None
+        self.events: list[tuple[float, str]] = []
+        self.pushed_rad = 0.0
+        xi = plan.xi_world
+        self._q_axis = np.cross(xi[:3], xi[3:])
+        away = plan.contact - kinematics.T_world_base[:3, 3]
+        self.feasible, self.infeasible_reason, self.tilt_deg, self.back_off_m = False, "", None, None
+        reasons = []
+        for back_off in config.back_offs_m:
+            for tilt in config.tilts_deg:
+                self._R_press = pressing_rotation(xi[:3], away, math.radians(tilt))
+                self._waypoints = self._transit(back_off)
+                if self._waypoints is None:
+                    break
+                ok, why = self._check(self.q_cmd)
+                if ok:
+                    self.feasible, self.tilt_deg, self.back_off_m = True, float(tilt), back_off
+                    break
+                reasons.append(why)
+            if self.feasible:
+                break
+        if not self.feasible:
+            self.infeasible_reason = "; ".join(sorted(set(reasons)))
+        self._move: CartesianMove | None = None
+        self._phase_t0 = robot.time_s()
+        self._bad_since: float | None = None
+        self._phi_cmd = 0.0
+        self._best = (0.0, self._phase_t0)
+
+    # --- planning ----------------------------------------------------------------------------------
+
+    def _tcp_at(self, tips: np.ndarray) -> np.ndarray:
+        """The pressing TCP pose with the closed pads' tips at ``tips``."""
+        return _pose(self._R_press, tips - TIP_OFFSET_M * self._R_press[:, 2])
+
+    def _transit(self, back_off: tuple[float, float]) -> dict[str, np.ndarray] | None:
+        """The motion's poses from the grasp to above the contact (see the module docstring); None for a
+        back-off along a bar that does not run towards the free edge."""
+        p, cl = self.plan, self.config.clearance_m
+        up = np.array([0.0, 0.0, 1.0])
+        T_back = offset_along_approach(p.T_world_grasp_now, back_off[0])
+        if back_off[1] > 0.0:
+            bar = p.T_world_grasp_now[:3, 0]
+            if abs(bar @ p.radial) < math.cos(math.radians(45.0)):
+                return None
+            T_back[:3, 3] += back_off[1] * np.sign(bar @ p.radial) * bar
+        return {
+            "back_off": T_back,
+            "round_edge": _pose(self._halfway_rotation(), p.edge + 0.6 * cl * p.radial + 0.8 * cl * p.normal),
+            "over_edge": self._tcp_at(p.edge + 1.2 * cl * p.radial - cl * p.normal),
+            "descend": self._tcp_at(p.contact + cl * up),
+        }
+
+    def _halfway_rotation(self) -> np.ndarray:
+        """Halfway from the grasp's rotation to the press's: beyond the edge, the wrist turns on the way
+        (replayed on seed 13 #105, a horizontal bar 0.23 m up, the grasp's rotation there is out of reach)."""
+        R_grasp = self.plan.T_world_grasp_now[:3, :3]
+        r = np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R_grasp.T @ self._R_press)))
+        return R_grasp @ gtsam.Rot3.Expmap(0.5 * r).matrix()
+
+    def _push_pose(self, phi: float, press_m: float) -> np.ndarray:
+        """The TCP pose with the tips ``press_m`` into the face at the contact turned on by ``phi``."""
+        T = exp_twist_matrix(self.plan.xi_world, phi)
+        c = T[:3, :3] @ self.plan.contact + T[:3, 3]
+        n = T[:3, :3] @ self.plan.normal
+        return self._tcp_at(c + press_m * n)
+
+    def _check(self, q: np.ndarray) -> tuple[bool, str]:
+        """Whether IK reaches each waypoint and the push's arc (5 samples), from ``q``: before letting go."""
+        ik = DifferentialIK(self.kinematics, self.opening.ik)
+        targets = list(self._waypoints.items()) + [
+            (f"push {math.degrees(f * self.plan.push_rad):.0f} deg", self._push_pose(f * self.plan.push_rad, 0.0))
+            for f in (0.0, 0.25, 0.5, 0.75, 1.0)]
+        self._q_at = {}
+        for name, T in targets:
+            q, ok = ik.solve(q, T, dt_s=self.opening.dt_s, max_steps=400, tolerance_m=5e-3, tolerance_rad=3e-2)
+            if not ok:
+                return False, f"the arm cannot reach the push's {name.replace('_', ' ')} pose"
+            self._q_at[name] = q
+        return True, ""
+
+    # --- running -----------------------------------------------------------------------------------
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in ("done", "failed")
+
+    def _enter(self, phase: str, t: float) -> None:
+        self.phase, self._phase_t0 = phase, t
+        self.events.append((t, f"push: {phase}"))
+
+    def _fail(self, why: str, t: float) -> None:
+        self.failure = why
+        self.phase = "failed"
+        self.events.append((t, f"push failed: {why}"))
+
+    def _contact_progress(self, q_meas: np.ndarray) -> float:
+        """The tips' angle about the estimated axis from the push's start (the robot's measure)."""
+        T = self.kinematics.T_world_grasp(q_meas)
+        tips = T[:3, 3] + TIP_OFFSET_M * T[:3, 2]
+        T0 = np.eye(4)
+        T0[:3, 3] = self.plan.contact
+        T1 = np.eye(4)
+        T1[:3, 3] = tips
+        return measured_progress(self.plan.xi_world, T0, T1)
+
+    def _track(self, T_target: np.ndarray, q_meas: np.ndarray, t: float) -> None:
+        self.q_cmd = self.ik.step(self.q_cmd, T_target, self.opening.dt_s, q_measured=q_meas)
+        distance, _ = pose_error(self.kinematics.T_world_grasp(self.q_cmd), T_target)
+        if distance <= self.opening.tracking_limit_m:
+            self._bad_since = None
+        elif self._bad_since is None:
+            self._bad_since = t
+        elif t - self._bad_since > self.opening.tracking_timeout_s:
+            self._fail(f"the arm could not follow the {self.phase.replace('_', ' ')} motion", t)
+
+    def cycle(self) -> None:
+        """One control cycle: the next set point, then ``1 / control_rate_hz`` s on the robot."""
+        if self.finished:
+            return
+        t, o = self.robot.time_s(), self.opening
+        q_meas = np.asarray(self.robot.joint_positions(), dtype=float)
+        if self.phase == "release":
+            if not self.events:
+                self.robot.set_gripper(False)
+                self.events.append((t, "push: release"))
+            elif t - self._phase_t0 >= o.gripper_close_time_s:
+                self.robot.set_stiffness(np.asarray(o.approach_stiffness_nm_rad))  # accurate moves round the edge
+                self._start_move("back_off", t)
+        elif self.phase in JOINT_PHASES:
+            self.q_cmd = self._move.q(t + o.dt_s)
+            self._arrive(q_meas, t)
+        elif self.phase in self._waypoints:
+            self._track(self._move.pose(t + o.dt_s), q_meas, t)
+            self._arrive(q_meas, t)
+        elif self.phase == "push":
+            self._push_cycle(q_meas, t)
+        elif self.phase == "lift":
+            self._track(self._move.pose(t + o.dt_s), q_meas, t)
+            if not self.finished and self._move.finished(t):
+                self._enter("done", t)
+        if not self.finished:
+            self.robot.command_joint_positions(self.q_cmd)
+        self.robot.step(o.dt_s)
+
+    def _arrive(self, q_meas: np.ndarray, t: float) -> None:
+        """Past the move's time: on to the next phase once the measured TCP is at the waypoint."""
+        if self.finished or not self._move.finished(t):
+            return
+        o = self.opening
+        distance, _ = pose_error(self.kinematics.T_world_grasp(q_meas), self._waypoints[self.phase])
+        if distance <= 2.0 * o.reach_tolerance_m:
+            self._next_after(self.phase, t)
+        elif t > self._move.t0 + self._move.duration_s + o.reach_timeout_s:
+            self._fail(f"the {self.phase.replace('_', ' ')} pose was not reached", t)
+
+    def _start_move(self, phase: str, t: float) -> None:
+        c = self.config
+        if phase in JOINT_PHASES:
+            self._move = JointMove(self.q_cmd, self._q_at[phase], self.opening.ik.max_velocity_rad_s, t)
+        else:
+            self._move = CartesianMove(self.kinematics.T_world_grasp(self.q_cmd), self._waypoints[phase],
+                                       c.move_speed_m_s, c.move_speed_rad_s, t)
+        self._enter(phase, t)
+
+    def _next_after(self, phase: str, t: float) -> None:
+        order = list(self._waypoints)
+        if phase != order[-1]:
+            self._start_move(order[order.index(phase) + 1], t)
+            return
+        self.robot.set_gripper(True)  # closed pads press as one
+        self.robot.set_stiffness(np.asarray(self.opening.opening_stiffness_nm_rad))  # a soft press
+        self._phi_cmd = 0.0
+        self._best = (0.0, t)
+        self._enter("push", t)
+
+    def _push_cycle(self, q_meas: np.ndarray, t: float) -> None:
+        c, o = self.config, self.opening
+        phi = self._contact_progress(q_meas)
+        self.pushed_rad = max(self.pushed_rad, phi)
+        if phi >= self.plan.push_rad:
+            T = self.kinematics.T_world_grasp(self.q_cmd)
+            T_up = T.copy()
+            T_up[2, 3] += c.clearance_m
+            self._move = CartesianMove(T, T_up, c.move_speed_m_s, c.move_speed_rad_s, t)
+            self._enter("lift", t)
+            return
+        if phi > self._best[0] + c.stall_progress_rad:
+            self._best = (phi, t)
+        elif t - self._best[1] > c.stall_time_s:
+            self._fail(f"the flap stopped after {math.degrees(self.pushed_rad):.0f} deg of pushing", t)
+            return
+        lever = max(float(np.linalg.norm(np.cross(self.plan.xi_world[:3], self.plan.contact - self._q_axis))), 0.05)
+        self._phi_cmd = min(self._phi_cmd + c.push_speed_m_s / lever * o.dt_s, phi + c.max_lead_rad,
+                            self.plan.push_rad + c.max_lead_rad)
+        self._track(self._push_pose(self._phi_cmd, c.press_m), q_meas, t)
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T

@@ -1,0 +1,194 @@
+"""Finishing a bottom flap by pushing it from above (control/push_finish.py, trials/push_step.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from screwgraph.control.opening_schedule import exp_twist_matrix
+from screwgraph.control.push_finish import PushConfig, plan_push, pressing_rotation
+from screwgraph.errors import InputError
+from screwgraph.screw import twist_from_joint
+
+# A bottom flap in the plane x = 1 facing -x (the robot at x < 1): hinged along y at z = 0.1, 0.4 m tall
+# and 0.4 m wide, the handle 5 cm in front of the face at z = 0.4. Opening tips its top towards -x.
+HINGE_POINT = np.array([1.0, 0.0, 0.1])
+XI_BOTTOM = twist_from_joint("revolute", [0.0, -1.0, 0.0], HINGE_POINT)
+HANDLE = np.array([0.95, 0.0, 0.4])
+
+
+def _face_points(top_z=0.5, bottom_z=0.1):
+    """The face (x = 1) as a camera sees it, with the handle's bar in front of it (5 cm out, 17 cm long)."""
+    y, z = np.meshgrid(np.linspace(-0.2, 0.2, 21), np.linspace(bottom_z, top_z, 21))
+    face = np.column_stack([np.full(y.size, 1.0), y.ravel(), z.ravel()])
+    bar = np.column_stack([np.full(18, 0.95), np.zeros(18), np.linspace(0.315, 0.485, 18)])
+    return np.vstack([face, bar]) if top_z > 0.45 else face
+
+
+def _grasp0():
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # z into the face (+x)
+    T[:3, 3] = HANDLE
+    return T
+
+
+def _opened(xi, theta):
+    return exp_twist_matrix(xi, theta) @ _grasp0()
+
+
+def test_plan_finds_the_free_edge_and_the_inner_face_turned_with_the_flap():
+    theta = math.radians(45.0)
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), _face_points(), math.radians(60.0))
+    assert plan.contact is not None, plan.reason
+    assert plan.theta_now_rad == pytest.approx(theta, abs=1e-6)
+    assert plan.push_rad == pytest.approx(math.radians(60.0 + 6.0 - 45.0), abs=1e-6)
+    # The free edge (z = 0.5 closed, 0.4 m from the hinge) turned by 45 deg towards -x and down.
+    r = 0.4
+    assert plan.edge == pytest.approx(HINGE_POINT + [-r * math.sin(theta), 0.0, r * math.cos(theta)], abs=1e-6)
+    # The contact: 4 cm in from the edge, 2 cm behind the outer face (on the inner side, which looks up).
+    c = PushConfig()
+    inner = np.array([math.cos(theta), 0.0, math.sin(theta)])  # the inner face's normal, turned
+    expected = HINGE_POINT + (r - c.edge_inset_m) * np.array([-math.sin(theta), 0.0, math.cos(theta)]) \
+        + c.panel_thickness_m * inner
+    assert plan.contact == pytest.approx(expected, abs=1e-6)
+    assert plan.normal == pytest.approx(-inner, abs=1e-9)
+    assert "push the flap 21 deg on from the estimated 45" in plan.reason
+
+
+def test_a_flap_far_along_its_hinge_from_the_world_origin_is_pushed_the_same():
+    # The hinge's point nearest the origin is then far from the handle (campaign seed 13 #9: 0.84 m).
+    shift = np.array([0.0, 1.5, 0.0])
+    xi = twist_from_joint("revolute", [0.0, -1.0, 0.0], HINGE_POINT + shift)
+    T0, T = _grasp0(), _opened(XI_BOTTOM, math.radians(45.0))
+    T0[:3, 3] += shift
+    T[:3, 3] += shift
+    near = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(45.0)), _face_points(), math.radians(60.0))
+    far = plan_push(xi, T0, T, _face_points() + shift, math.radians(60.0))
+    assert far.contact is not None, far.reason
+    assert far.contact == pytest.approx(near.contact + shift, abs=1e-9)
+
+
+def test_the_estimate_s_sign_does_not_matter():
+    theta = math.radians(40.0)
+    a = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), _face_points(), math.radians(60.0))
+    b = plan_push(-XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), _face_points(), math.radians(60.0))
+    assert b.contact == pytest.approx(a.contact, abs=1e-9)
+    assert b.theta_now_rad == pytest.approx(a.theta_now_rad)
+
+
+def test_a_top_flap_a_door_a_reached_target_and_an_unseen_part_are_not_pushed():
+    theta = math.radians(40.0)
+    # A top flap: hinged at its top edge (z = 0.5), opening lifts the bottom towards -x.
+    xi_top = twist_from_joint("revolute", [0.0, 1.0, 0.0], [1.0, 0.0, 0.5])
+    T0 = _grasp0()
+    T0[2, 3] = 0.2
+    top = plan_push(xi_top, T0, exp_twist_matrix(xi_top, theta) @ T0, _face_points(), math.radians(60.0))
+    assert top.contact is None and "pressing down would not open it" in top.reason
+    door = twist_from_joint("revolute", [0.0, 0.0, 1.0], [1.0, 0.2, 0.0])
+    d = plan_push(door, _grasp0(), exp_twist_matrix(door, theta) @ _grasp0(), _face_points(), math.radians(60.0))
+    assert d.contact is None and "90 deg from horizontal: not a flap" in d.reason
+    done = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(62.0)), _face_points(), math.radians(60.0))
+    assert done.contact is None and "the target reached" in done.reason
+    few = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), _face_points()[:5], math.radians(60.0))
+    assert few.contact is None and "too few points" in few.reason
+    aside = _face_points() + [0.0, 1.0, 0.0]  # seen, but not beside the handle
+    far = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), aside, math.radians(60.0))
+    assert far.contact is None and "beside the handle" in far.reason
+    slider = np.array([0.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+    s = plan_push(slider, _grasp0(), _grasp0(), _face_points(), math.radians(60.0))
+    assert s.contact is None and "not a hinge" in s.reason
+
+
+def test_an_edge_near_the_hinge_is_not_pushed():
+    # Only 12 cm of flap seen above the hinge: the contact would be 8 cm from it.
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(top_z=0.22),
+                     math.radians(60.0))
+    assert plan.contact is None and "too near the hinge to push" in plan.reason
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 60.0])
+def test_the_pressing_rotation_points_down_tilted_away_from_the_arm(tilt_deg):
+    hinge, away = np.array([0.0, -1.0, 0.1]), np.array([2.0, 0.5, 0.7])
+    R = pressing_rotation(hinge, away, math.radians(tilt_deg))
+    assert R.T @ R == pytest.approx(np.eye(3), abs=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    assert math.degrees(math.acos(-R[2, 2])) == pytest.approx(tilt_deg, abs=1e-9)  # from straight down
+    horizontal = np.array([away[0], away[1], 0.0]) / np.linalg.norm(away[:2])
+    if tilt_deg:
+        assert R[:, 2] @ horizontal == pytest.approx(math.sin(math.radians(tilt_deg)))  # towards 'away'
+    assert abs(R[:, 0] @ hinge) / np.linalg.norm(hinge) > 0.9  # x close to the hinge
+
+
+@pytest.mark.parametrize("xi, target, match", [
+    (np.zeros(5), 1.0, "xi_world must be 6 finite numbers"),
+    (np.full(6, np.nan), 1.0, "xi_world must be 6 finite numbers"),
+    (XI_BOTTOM, -1.0, "target_rad must be a positive angle"),
+    (XI_BOTTOM, float("nan"), "target_rad must be a positive angle"),
+])
+def test_bad_plan_inputs_are_refused(xi, target, match):
+    with pytest.raises(InputError, match=match):
+        plan_push(xi, _grasp0(), _grasp0(), _face_points(), target)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("press_m", -0.01, "PushConfig.press_m must be a positive number"),
+    ("overshoot_rad", float("inf"), "PushConfig.overshoot_rad must be a positive number"),
+    ("clearance_m", "far", "PushConfig.clearance_m must be a positive number"),
+    ("min_down_fraction", 1.5, "PushConfig.min_down_fraction must be below 1"),
+    ("back_offs_m", (), "PushConfig.back_offs_m must be pairs"),
+    ("back_offs_m", ((0.06, 0.0), (0.04, -0.01)), "PushConfig.back_offs_m must be pairs"),
+    ("back_offs_m", ((0.0, 0.0),), "not both 0"),
+    ("back_offs_m", (0.06,), "PushConfig.back_offs_m must be pairs"),
+    ("tilts_deg", (0.0, 95.0), "PushConfig.tilts_deg must be angles from 0 to 80 deg"),
+])
+def test_bad_push_settings_are_refused(field, value, match):
+    with pytest.raises(InputError, match=match):
+        PushConfig(**{field: value})
+
+
+def test_push_flaps_is_a_bool_and_its_flag_needs_the_mobile_base(capsys):
+    from screwgraph.cli import main
+    from screwgraph.trials.trial_config import TrialConfig
+
+    assert main(["open", "--no-push-flaps"]) == 2
+    assert "--no-push-flaps needs --base mobile" in capsys.readouterr().err
+    with pytest.raises(InputError, match="TrialConfig.push_flaps must be True or False"):
+        TrialConfig(push_flaps="no")
+
+
+@pytest.mark.slow
+def test_a_low_bottom_flap_whose_opening_left_the_workspace_is_pushed_open():
+    """Campaign seed 13, #105: a bottom flap with a horizontal bar 0.23 m up. The grasp leaves the workspace
+    at about 45 of 60 deg (``unreachable``, and no base pose keeps the estimated path inside); the robot lets
+    go, goes round the free edge and presses the flap on, with no joint-range or speed violation."""
+    from screwgraph.experiments.campaign_trials import campaign_trial, run_campaign_trial
+
+    spec = campaign_trial(13, 105)
+    assert spec["kind"] == "bottom" and "push_flaps" not in spec
+    r = run_campaign_trial(spec)
+    assert r["error"] is None
+    events = [e for _, e in r["events"]]
+    failed_at = events.index("failed: unreachable")
+    assert events[failed_at + 1:] == ["push: release", "push: back_off", "push: round_edge", "push: over_edge",
+                                      "push: descend", "push: push", "push: lift", "push: done"]
+    assert r["second_stance"]["reason"] == "no base pose keeps the estimated path inside"
+    push = r["push"]
+    assert push["pushed"] and push["failure"] is None and push["pushed_deg"] > 10.0
+    assert r["success"] and r["opened"] >= r["target"] and r["failure"] is None
+    assert r["limit_violations"] == 0 and r["velocity_violations"] == 0
+
+
+def test_no_push_without_a_hinge_or_the_part_s_points():
+    from screwgraph.screw import JointType
+    from screwgraph.trials.push_step import plan_flap_push
+
+    class _Estimate:
+        def __init__(self, joint_type):
+            self.joint_type, self.twist_world = joint_type, XI_BOTTOM
+
+    record, push = plan_flap_push(_Estimate(JointType.PRISMATIC), None, object(), 1.0)
+    assert push is None and record == {"pushed": False, "reason": "no hinge estimated"}
+    record, push = plan_flap_push(None, None, object(), 1.0)
+    assert push is None and record["reason"] == "no hinge estimated"
+    record, push = plan_flap_push(_Estimate(JointType.REVOLUTE), None, None, 1.0)
+    assert push is None and "the part's points were not seen" in record["reason"]
