@@ -588,7 +588,10 @@ def _stalled_controller(tracking_error_m: float):
     stall = SimpleNamespace(check=lambda *args, **kwargs: "end_stop")
     controller = SimpleNamespace(config=OpeningConfig(), _stall=stall, _schedule=schedule, theta_measured=0.45,
                                  explorations=0, twist_source="estimate", events=[], _outcome=None,
-                                 tracking_error_m=tracking_error_m)
+                                 tracking_error_m=tracking_error_m, stiffened_for_stall=False,
+                                 xi_world=np.array([0.0, 0.0, 1.0, 0.0, -0.5, 0.0]),
+                                 _base_stiffness=np.asarray(OpeningConfig().opening_stiffness_nm_rad))
+    stall.best_m = 0.12
     return controller, turned
 
 
@@ -600,9 +603,46 @@ def test_a_stall_while_the_arm_lags_its_set_point_is_the_workspace_edge_not_an_e
     assert lagging._outcome == "unreachable" and not turned
     assert "1.5 cm short of its set point: the path leaves the workspace" in lagging.events[-1][1]
     # The part at its end stop: the set point itself is reached, the part holds the grasp back.
+    # First it pushes at the approach's stiffness (a heavy flap the soft arm cannot lift stalls too) ...
     held, turned = _stalled_controller(0.0005)
     CompliantOpening._check_stall(held, 5.0, np.eye(4), 0.1)
+    assert held._outcome is None and not turned and held.stiffened_for_stall
+    assert held._base_stiffness == pytest.approx(OpeningConfig().approach_stiffness_nm_rad)
+    assert held.events[-1][1] == ("stalled after 12 cm: pushing at the approach's stiffness before taking it for "
+                                  "the end stop")
+    # ... and only a second stall is the end stop.
+    CompliantOpening._check_stall(held, 8.0, np.eye(4), 0.1)
     assert held._outcome is None and turned == [True] and held.events[-1][1] == "end stop"
+    # Switched off, the first stall is the end stop.
+    once, turned = _stalled_controller(0.0005)
+    once.config = OpeningConfig(stiffen_before_end_stop=False)
+    CompliantOpening._check_stall(once, 5.0, np.eye(4), 0.1)
+    assert turned == [True] and once.events[-1][1] == "end stop" and not once.stiffened_for_stall
+    # A slide's first stall is its end stop: drawers often end before the turn-back.
+    slide, turned = _stalled_controller(0.0005)
+    slide.xi_world = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    CompliantOpening._check_stall(slide, 5.0, np.eye(4), 0.1)
+    assert turned == [True] and slide.events[-1][1] == "end stop" and not slide.stiffened_for_stall
+    # A hinge stalled near the turn-back (past 80 % of open_limit_rad) is at its end stop.
+    near, turned = _stalled_controller(0.0005)
+    near.theta_measured = 0.81 * near.config.open_limit_rad
+    CompliantOpening._check_stall(near, 5.0, np.eye(4), 0.1)
+    assert turned == [True] and near.events[-1][1] == "end stop" and not near.stiffened_for_stall
+
+
+def test_stiffen_before_end_stop_is_a_bool():
+    with pytest.raises(InputError, match="OpeningConfig.stiffen_before_end_stop must be True or False, got 1"):
+        OpeningConfig(stiffen_before_end_stop=1)
+
+
+def test_the_soft_end_stop_rises_from_the_given_base_stiffness():
+    from screwgraph.control.compliant_opening import stiffness_near_range_ends
+
+    config = OpeningConfig()
+    mid = np.zeros(7)
+    assert stiffness_near_range_ends(mid, config) == pytest.approx(config.opening_stiffness_nm_rad)
+    assert stiffness_near_range_ends(mid, config, soft=config.approach_stiffness_nm_rad) == \
+        pytest.approx(config.approach_stiffness_nm_rad)
 
 
 def test_the_end_stop_tracking_threshold_must_be_positive():

@@ -192,3 +192,61 @@ def test_no_push_without_a_hinge_or_the_part_s_points():
     assert push is None and record["reason"] == "no hinge estimated"
     record, push = plan_flap_push(_Estimate(JointType.REVOLUTE), None, None, 1.0)
     assert push is None and "the part's points were not seen" in record["reason"]
+
+
+class _KinematicRobot:
+    """A robot that is where it was told to be (no physics): for the push's phase machine."""
+
+    def __init__(self, q):
+        self.q, self.t, self.gripper, self.stiffness = np.array(q, dtype=float), 0.0, [], []
+
+    def joint_positions(self):
+        return self.q.copy()
+
+    def command_joint_positions(self, q):
+        self.q = np.array(q, dtype=float)
+
+    def set_gripper(self, closed, open_width_m=None):
+        self.gripper.append(closed)
+
+    def set_stiffness(self, k):
+        self.stiffness.append(np.array(k))
+
+    def step(self, dt):
+        self.t += dt
+
+    def time_s(self):
+        return self.t
+
+
+def test_the_push_lets_go_goes_round_the_edge_and_presses_on_to_past_the_target():
+    """The phase machine on an arm that tracks its set points exactly, in front of the synthetic flap at 40 deg."""
+    from screwgraph.control.differential_ik import DifferentialIK
+    from screwgraph.control.opening_config import OpeningConfig
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
+
+    kinematics = RobotKinematics(base_pose_world((0.0, 0.0, 0.3), 0.0))  # 0.77 m in front of the handle
+    theta, target = math.radians(40.0), math.radians(60.0)
+    T_now = _opened(XI_BOTTOM, theta)
+    # The pads' friction turns the gripper by about 70 % of the part (BasePlacementConfig.rotation_fraction).
+    T_now[:3, :3] = exp_twist_matrix(XI_BOTTOM, 0.7 * theta)[:3, :3] @ _grasp0()[:3, :3]
+    q, ok = DifferentialIK(kinematics, OpeningConfig().ik).solve(HOME_Q_RAD, T_now, max_steps=3000)
+    assert ok
+    plan = plan_push(XI_BOTTOM, _grasp0(), T_now, _face_points(), target)
+    robot = _KinematicRobot(q)
+    push = PushFinish(robot, kinematics, plan, q)
+    assert push.feasible, push.infeasible_reason
+    lowest = math.inf
+    while not push.finished and robot.t < 30.0:
+        push.cycle()
+        lowest = min(lowest, kinematics.lowest_point_world_m(robot.q))
+        assert np.all(robot.q >= JOINT_LIMITS.lower_rad) and np.all(robot.q <= JOINT_LIMITS.upper_rad)
+    assert push.phase == "done", push.events
+    assert [e for _, e in push.events] == ["push: release", "push: back_off", "push: round_edge", "push: over_edge",
+                                           "push: descend", "push: push", "push: lift", "push: done"]
+    assert robot.gripper == [False, True]  # let go, then closed to press
+    assert push.pushed_rad >= plan.push_rad
+    assert plan.theta_now_rad + push.pushed_rad >= target + 0.99 * PushConfig().overshoot_rad
+    assert lowest > 0.0

@@ -48,19 +48,25 @@ from screwgraph.control.twist_choice import TwistChoice, schedule_units, twist_d
 from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
 from screwgraph.robot_interface import RobotInterface
 from screwgraph.robots.iiwa14 import JOINT_LIMITS
-from screwgraph.screw import point_velocity
+from screwgraph.screw import JointType, point_velocity
 
 
-def stiffness_near_range_ends(q_meas: np.ndarray, config: OpeningConfig) -> np.ndarray:
-    """Per-joint stiffness for measured joints ``q_meas`` (N m/rad): the opening's, rising linearly to the
-    approach's from ``stiffen_within_rad`` to the IK's margin from a range's end."""
+def stiffness_near_range_ends(q_meas: np.ndarray, config: OpeningConfig, soft=None) -> np.ndarray:
+    """Per-joint stiffness for measured joints ``q_meas`` (N m/rad): the opening's (or ``soft``), rising
+    linearly to the approach's from ``stiffen_within_rad`` to the IK's margin from a range's end."""
     q = np.asarray(q_meas, dtype=float)
     room = np.minimum(q - JOINT_LIMITS.lower_rad, JOINT_LIMITS.upper_rad - q)
     start, full = config.stiffen_within_rad, config.ik.limit_margin_rad
     weight = np.clip((start - room) / (start - full), 0.0, 1.0)
-    soft = np.asarray(config.opening_stiffness_nm_rad, dtype=float)
+    soft = np.asarray(config.opening_stiffness_nm_rad if soft is None else soft, dtype=float)
     stiff = np.maximum(np.asarray(config.approach_stiffness_nm_rad, dtype=float), soft)
     return soft + weight * (stiff - soft)
+
+
+#: ``OpeningConfig.stiffen_before_end_stop`` applies below this fraction of the turn-back (56 of 70 deg):
+#: the top, bottom and left-door trials of campaign seed 13 that met an end stop past their target met it
+#: at 61-73 deg (the part's opening), and pressing an end stop harder only risks the grasp.
+STIFFEN_BELOW_FRACTION = 0.8
 
 
 class CompliantOpening:
@@ -101,6 +107,10 @@ class CompliantOpening:
         self._schedule: OpeningSchedule | None = None
         self._exploration: Exploration | None = None
         self._stall: StallWatch | None = None
+        #: The opening's stiffness away from the joints' range ends: the approach's after a first stall
+        #: (``OpeningConfig.stiffen_before_end_stop``).
+        self._base_stiffness = np.asarray(config.opening_stiffness_nm_rad, dtype=float)
+        self.stiffened_for_stall = False
 
     @property
     def exploring(self) -> bool:
@@ -132,7 +142,7 @@ class CompliantOpening:
 
     def _stiffen_near_range_ends(self, q_meas: np.ndarray) -> None:
         """The soft end stop (``OpeningConfig.stiffen_within_rad``): stiffer joints near their ranges' ends."""
-        stiffness = stiffness_near_range_ends(q_meas, self.config)
+        stiffness = stiffness_near_range_ends(q_meas, self.config, soft=self._base_stiffness)
         if not np.array_equal(stiffness, self._stiffness):
             self._stiffness = stiffness
             self.robot.set_stiffness(stiffness)
@@ -216,6 +226,14 @@ class CompliantOpening:
             self.events.append((t, f"stalled with the arm {100 * self.tracking_error_m:.1f} cm short of its set "
                                    "point: the path leaves the workspace"))
             self._outcome = "unreachable"
+        elif verdict == "end_stop" and c.stiffen_before_end_stop and not self.stiffened_for_stall \
+                and self._schedule.direction == 1 and twist_joint_type(self.xi_world) is JointType.REVOLUTE \
+                and self.theta_measured < STIFFEN_BELOW_FRACTION * c.open_limit_rad:
+            self.stiffened_for_stall = True
+            self._base_stiffness = np.maximum(np.asarray(c.approach_stiffness_nm_rad, dtype=float),
+                                              self._base_stiffness)
+            self.events.append((t, f"stalled after {100 * self._stall.best_m:.0f} cm: pushing at the approach's "
+                                   "stiffness before taking it for the end stop"))
         elif verdict == "end_stop":
             self.events.append((t, "end stop: turning back" if c.close_after_opening else "end stop"))
             self._schedule.turn_back()

@@ -44,6 +44,13 @@ class OpeningConfig:
             IK's margin (``ik.limit_margin_rad``). Why: a part that pulls the grasp along (a heavy bottom
             flap falling open past the target) drags the soft wrist past its set point and into its range's
             end (campaign seed 12, #201: joint 6, 100 N m/rad, 9 deg past a set point held at the margin).
+        stiffen_before_end_stop: at the first stall of a hinge after real motion, short of 80 % of
+            ``open_limit_rad`` (``compliant_opening.STIFFEN_BELOW_FRACTION``), before it is taken for the
+            part's end stop, the opening goes on at the approach's stiffness (about 2.5 times the opening's)
+            for another ``stall_time_s``; only a second stall is the end stop. Why: a heavy top flap the
+            soft arm cannot lift stalls half-way and was taken for its end stop (campaign seed 13 #98,
+            ``stopped_short`` at 47 deg). Not for a slide: drawers and sliders often end before the
+            schedule's turn-back (``open_limit_m``), and pressing their end stops harder risks the grasp.
         tcp_speed_m_s: speed of the grasp point along the estimated path, sets ``g_v``.
         max_rate_rad_s: cap on ``g_v`` for hinges whose axis passes close to the grasp.
         max_lead_m: the most the set point may lead the measured progress, along the path.
@@ -133,6 +140,7 @@ class OpeningConfig:
     approach_stiffness_nm_rad: tuple[float, ...] = APPROACH_STIFFNESS_NM_RAD
     opening_stiffness_nm_rad: tuple[float, ...] = OPENING_STIFFNESS_NM_RAD
     stiffen_within_rad: float = float(np.deg2rad(8.0))
+    stiffen_before_end_stop: bool = True
     tcp_speed_m_s: float = 0.06
     max_rate_rad_s: float = 0.4
     max_lead_m: float = 0.03
@@ -195,6 +203,9 @@ class OpeningConfig:
                              f"{self.max_explorations!r}")
         if self.probe_success_m >= self.probe_distance_m:
             raise InputError("OpeningConfig.probe_success_m must be less than probe_distance_m")
+        if not isinstance(self.stiffen_before_end_stop, bool):
+            raise InputError(f"OpeningConfig.stiffen_before_end_stop must be True or False, got "
+                             f"{self.stiffen_before_end_stop!r}")
         if self.free_rotation not in FREE_ROTATIONS:
             raise InputError(f"OpeningConfig.free_rotation must be one of {', '.join(FREE_ROTATIONS)}, "
                              f"got {self.free_rotation!r}")
