@@ -47,7 +47,7 @@ import numpy as np
 from screwgraph.control.differential_ik import DifferentialIK, pose_error
 from screwgraph.control.grasp_motions import CartesianMove, JointMove, offset_along_approach
 from screwgraph.control.opening_config import OpeningConfig
-from screwgraph.control.opening_schedule import exp_twist_matrix, measured_progress
+from screwgraph.control.opening_schedule import exp_twist_matrix, hinge_lever_m, measured_progress
 from screwgraph.control.robot_kinematics import RobotKinematics
 from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import PAD_HALF_SIZE_M
@@ -247,7 +247,8 @@ class PushFinish:
         self.events: list[tuple[float, str]] = []
         self.pushed_rad = 0.0
         xi = plan.xi_world
-        self._q_axis = np.cross(xi[:3], xi[3:])
+        #: The contact's distance from the estimated hinge (m): the push's rate along the arc.
+        self._lever_m = max(hinge_lever_m(xi, plan.contact), 0.05)
         away = plan.contact - kinematics.T_world_base[:3, 3]
         self.feasible, self.infeasible_reason, self.tilt_deg, self.back_off_m = False, "", None, None
         reasons = []
@@ -435,8 +436,7 @@ class PushFinish:
         elif t - self._best[1] > c.stall_time_s:
             self._fail(f"the flap stopped after {math.degrees(self.pushed_rad):.0f} deg of pushing", t)
             return
-        lever = max(float(np.linalg.norm(np.cross(self.plan.xi_world[:3], self.plan.contact - self._q_axis))), 0.05)
-        self._phi_cmd = min(self._phi_cmd + c.push_speed_m_s / lever * o.dt_s, phi + c.max_lead_rad,
+        self._phi_cmd = min(self._phi_cmd + c.push_speed_m_s / self._lever_m * o.dt_s, phi + c.max_lead_rad,
                             self.plan.push_rad + c.max_lead_rad)
         self._track(self._push_pose(self._phi_cmd, c.press_m), q_meas, t)
 

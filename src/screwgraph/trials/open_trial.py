@@ -160,11 +160,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
                 back = ReturnAndRelease(world.robot, controller.kinematics, controller.setpoints, config.controller,
                                         open_width_m=None if controller.grasp_tilt is None
                                         else controller.grasp_tilt.open_width_m)
-                while not back.finished:
-                    q_prev = back.q_cmd
-                    back.cycle()
-                    scorer.watch_arm(back.q_cmd, q_prev, config.controller.dt_s)
-                    frames.cycle(world)
+                _run_motion(back, world, scorer, config, frames)
                 return_events = back.events
                 T_world_handle = handle_after_release(T_world_handle, controller.T_world_grasp0,
                                                       back.T_world_grasp_released)
@@ -187,12 +183,7 @@ def run_trial(config: TrialConfig = TrialConfig(),
             push_record, push = plan_flap_push(estimator.estimate(covariance=False), controller, seen,
                                                config.target_rad)
             if push is not None:
-                t_push0 = world.robot.time_s()
-                while not push.finished and world.robot.time_s() - t_push0 < config.time_limit_s:
-                    q_prev = push.q_cmd
-                    push.cycle()
-                    scorer.watch_arm(push.q_cmd, q_prev, config.controller.dt_s)
-                    frames.cycle(world)
+                _run_motion(push, world, scorer, config, frames, time_limit_s=config.time_limit_s)
                 push_record, push_events = finish_record(push_record, push), push.events
         sim_time = world.robot.time_s() - t_trial0  # with the network prior's camera step, if any
         estimate = estimator.estimate(covariance=False)
@@ -278,6 +269,18 @@ class _Frames:
     def now(self, world: SimWorld) -> None:
         if self.on_frame is not None:
             self.on_frame(world, world.robot.time_s() - self.t0)
+
+
+def _run_motion(motion, world: SimWorld, scorer: TrialScorer, config: TrialConfig, frames: _Frames,
+                time_limit_s: float | None = None) -> None:
+    """Cycle ``motion`` (one with ``finished``, ``q_cmd`` and ``cycle()``: carrying back, a push) until it
+    finishes or ``time_limit_s`` passes, the arm watched for violations every cycle."""
+    t_start = world.robot.time_s()
+    while not motion.finished and (time_limit_s is None or world.robot.time_s() - t_start < time_limit_s):
+        q_prev = motion.q_cmd
+        motion.cycle()
+        scorer.watch_arm(motion.q_cmd, q_prev, config.controller.dt_s)
+        frames.cycle(world)
 
 
 def _open(world: SimWorld, controller: OpeningController, scorer: TrialScorer, config: TrialConfig,

@@ -21,6 +21,7 @@ import math
 
 from screwgraph.control.opening_controller import OpeningController
 from screwgraph.control.push_finish import PushConfig, PushFinish, plan_push
+from screwgraph.screw import JointType
 
 __all__ = ["finish_record", "plan_flap_push"]
 
@@ -28,7 +29,7 @@ __all__ = ["finish_record", "plan_flap_push"]
 def plan_flap_push(estimate, controller: OpeningController, seen, target_rad: float,
                    config: PushConfig = PushConfig()) -> tuple[dict, PushFinish | None]:
     """(record, the push to run or None) after ``controller`` failed: see the module docstring."""
-    if estimate is None or estimate.joint_type.value != "revolute":
+    if estimate is None or estimate.joint_type is not JointType.REVOLUTE:
         return {"pushed": False, "reason": "no hinge estimated"}, None
     if seen is None:
         return {"pushed": False, "reason": "the part's points were not seen (no view, or clear_of_view off)"}, None
