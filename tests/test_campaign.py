@@ -125,12 +125,18 @@ def test_bad_campaign_flags_give_one_line(capsys, tmp_path):
     assert "no trials in" in capsys.readouterr().err
 
 
+#: Two drawers of campaign seed 9 (trial 4 and every sixth after it is a drawer): its quickest trials, a third
+#: of a door's time (campaign seed 13's median wall time: 17 s for a drawer, 44-46 s for a door).
+DRAWERS = [4, 10]
+QUICK = {"seed": 9, "prior": "none", "grasp": "site", "foreign": False, "progress": False}
+
+
 @pytest.mark.slow
 def test_a_campaign_resumes_where_it_stopped(tmp_path):
-    first = run_campaign(1, tmp_path, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
+    first = run_campaign(11, tmp_path, workers=1, indices=DRAWERS[:1], **QUICK)
     assert first["trials"] == 1
-    second = run_campaign(2, tmp_path, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
-    assert second["trials"] == 2 and [r["index"] for r in read_records(tmp_path)] == [0, 1]
+    second = run_campaign(11, tmp_path, workers=1, indices=DRAWERS, **QUICK)
+    assert second["trials"] == 2 and [r["index"] for r in read_records(tmp_path)] == DRAWERS
     runs = json.loads((tmp_path / "runs.json").read_text())
     assert [r["new_trials"] for r in runs] == [1, 1]
     assert summarise(read_records(tmp_path))["unclassified"] == 0
@@ -139,15 +145,17 @@ def test_a_campaign_resumes_where_it_stopped(tmp_path):
 @pytest.mark.slow
 def test_the_same_trials_run_on_a_local_ray(tmp_path):
     pytest.importorskip("ray", reason="the ray package is not installed (the test extra installs it)")
-    summary = run_campaign(2, tmp_path, seed=9, prior="none", grasp="site", ray_address="local", foreign=False,
-                           progress=False)
+    summary = run_campaign(11, tmp_path, ray_address="local", indices=DRAWERS, **QUICK)
     records = read_records(tmp_path)
-    assert sorted(r["index"] for r in records) == [0, 1] and summary["trials"] == 2
+    assert sorted(r["index"] for r in records) == DRAWERS and summary["trials"] == 2
     assert all(r.get("error") is None for r in records), [r.get("error") for r in records]
     # A trial is a function of its spec: the same trial under Ray and locally gives the same outcome.
     local = tmp_path / "local"
-    run_campaign(1, local, seed=9, prior="none", grasp="site", workers=1, foreign=False, progress=False)
-    assert read_records(local)[0]["success"] == next(r for r in records if r["index"] == 0)["success"]
+    run_campaign(11, local, workers=1, indices=DRAWERS[:1], **QUICK)
+    ray_record = next(r for r in records if r["index"] == DRAWERS[0])
+    local_record = read_records(local)[0]
+    assert local_record["success"] == ray_record["success"]
+    assert local_record["opened"] == pytest.approx(ray_record["opened"], abs=1e-9)
 
 
 def test_a_second_stance_is_classed_by_what_its_own_approach_did_and_counted(tmp_path):

@@ -896,3 +896,42 @@ def test_twists_differ_by_type_or_by_their_direction_at_the_grasp():
 def test_opening_config_rejects_a_bad_re_solve_distance_with_what_was_wrong(value):
     with pytest.raises(InputError, match="OpeningConfig.resolve_after_probing_m must be a positive number"):
         OpeningConfig(resolve_after_probing_m=value)
+
+
+class _StillRobot:
+    """Reads fixed joints ``q`` (an arm the squeeze has deflected) and records the stiffness it is given."""
+
+    def __init__(self, q):
+        self.q, self.stiffness = np.array(q, dtype=float), []
+
+    def joint_positions(self):
+        return self.q.copy()
+
+    def set_stiffness(self, k):
+        self.stiffness.append(np.array(k))
+
+    def time_s(self):
+        return 0.0
+
+
+def test_the_opening_walks_its_set_point_to_the_deflected_joints_no_faster_than_the_ik():
+    """Seed 14 #110: the squeeze deflected joint 6 and the set point jumped there in one cycle."""
+    from screwgraph.control.twist_choice import TwistChoice
+    from screwgraph.estimation.online_estimator import OnlineArticulationEstimator
+
+    config, kinematics = OpeningConfig(), RobotKinematics()
+    q_set = HOME_Q_RAD.copy()
+    q_meas = q_set + np.array([0.0, 0.002, 0.0, -0.001, 0.0, 0.08, 0.0])  # joint 6 deflected 4.6 deg
+    reach = config.ik.max_velocity_rad_s * config.dt_s
+    assert abs(q_meas - q_set)[5] > 3.0 * reach[5]  # a jump there would be too fast
+
+    def opening(robot):
+        return CompliantOpening(robot, kinematics, DifferentialIK(kinematics, config.ik), OnlineArticulationEstimator(),
+                                TwistChoice.from_prior(None, kinematics.T_world_grasp(q_set)), config, [])
+
+    q_cmd = opening(_StillRobot(q_meas)).start(q_meas, q_set)
+    assert np.all(np.abs(q_cmd - q_set) <= reach + 1e-12)
+    assert q_cmd[5] == pytest.approx(q_set[5] + reach[5])  # towards the measured joints, at the IK's speed
+    assert q_cmd[1] == pytest.approx(q_meas[1])  # a small deflection is taken at once
+    # Without the last set point (nothing held before), the set point is the measured joints.
+    assert np.allclose(opening(_StillRobot(q_meas)).start(q_meas), q_meas)

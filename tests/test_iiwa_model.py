@@ -87,6 +87,26 @@ def test_model_compiles_and_steps_one_second_without_warnings():
     assert np.all(np.isfinite(passive.qpos))
 
 
+def test_the_pads_move_no_faster_than_the_grippers_datasheet_speed():
+    """Seed 14 #110: the servo alone closed 85 mm in 20 ms, and a pad hitting the bar first flung the wrist."""
+    from screwgraph.robots.iiwa14 import GRIPPER_SPEED_M_S, GRIPPER_STROKE_M
+
+    _, _, robot = _standalone()  # its pads start closed
+    widths = []
+    for closed, width in ((False, None), (True, None), (False, 0.04), (False, None)):
+        robot.set_gripper(closed, open_width_m=width)
+        for _ in range(80):
+            robot.step(0.01)
+            widths.append(robot.gripper_width_m())
+    rates = np.abs(np.diff([0.0] + widths)) / 0.01
+    assert rates.max() <= 1.05 * GRIPPER_SPEED_M_S
+    assert rates.max() >= 0.8 * GRIPPER_SPEED_M_S  # and it does move at about that speed
+    # Each within 0.8 s: open, closed on nothing, open to 4 cm, open to the full stroke.
+    assert widths[79] == pytest.approx(GRIPPER_STROKE_M, abs=1e-3) and widths[159] < 1e-3
+    assert widths[239] == pytest.approx(0.04, abs=1e-3)
+    assert widths[-1] == pytest.approx(GRIPPER_STROKE_M, abs=1e-3)
+
+
 def test_zero_configuration_is_upright_with_flange_at_datasheet_height():
     model, data, _ = _standalone(np.zeros(7))
     assert model.body(BASE_BODY).parentid == 0
@@ -206,10 +226,10 @@ def _p_grasp_bar(model, data) -> np.ndarray:
 
 
 def _close_on_bar(bar_radius_m: float):
-    """Scene with the gripper closed on the bar for 0.3 s (it needs ~50 ms)."""
+    """Scene with the gripper closed on the bar for 0.7 s (at 150 mm/s it needs 0.4-0.5 s and 0.1 s to squeeze)."""
     model, data, robot = _scene_with_bar(bar_radius_m)
     robot.set_gripper(True)
-    _run(robot, 0.3)
+    _run(robot, 0.7)
     # Pads on the bar with the full grip force; the stiff pad contact penetrates ~0.3 mm per side.
     assert robot.gripper_width_m() == pytest.approx(2 * bar_radius_m, abs=1e-3)
     return model, data, robot

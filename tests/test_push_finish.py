@@ -250,3 +250,30 @@ def test_the_push_lets_go_goes_round_the_edge_and_presses_on_to_past_the_target(
     assert push.pushed_rad >= plan.push_rad
     assert plan.theta_now_rad + push.pushed_rad >= target + 0.99 * PushConfig().overshoot_rad
     assert lowest > 0.0
+    # An arm that is always where it was told to be pressed on nothing: its evidence says so.
+    assert push.pressed_fraction == 0.0
+
+
+def test_a_push_whose_poses_would_go_through_the_floor_is_not_started():
+    """Seed 14 #9: from a wrist on the floor, the IK's solve backed off 2.3 cm into it."""
+    from screwgraph.control.differential_ik import DifferentialIK
+    from screwgraph.control.opening_config import OpeningConfig
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    class SunkenFloor(RobotKinematics):
+        """Every configuration 10 m lower: each pose through the floor."""
+
+        def lowest_point_world_m(self, q_rad):
+            return super().lowest_point_world_m(q_rad) - 10.0
+
+    kinematics = SunkenFloor(base_pose_world((0.0, 0.0, 0.3), 0.0))
+    T_now = _opened(XI_BOTTOM, math.radians(40.0))
+    T_now[:3, :3] = exp_twist_matrix(XI_BOTTOM, 0.7 * math.radians(40.0))[:3, :3] @ _grasp0()[:3, :3]
+    q, ok = DifferentialIK(kinematics, OpeningConfig().ik).solve(HOME_Q_RAD, T_now, max_steps=3000)
+    assert ok
+    push = PushFinish(_KinematicRobot(q), kinematics, plan_push(XI_BOTTOM, _grasp0(), T_now, _face_points(),
+                                                                math.radians(60.0)), q)
+    assert not push.feasible
+    assert "the arm would go through the floor at the push's back off pose" in push.infeasible_reason

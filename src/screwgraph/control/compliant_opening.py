@@ -116,12 +116,24 @@ class CompliantOpening:
     def exploring(self) -> bool:
         return self._exploration is not None
 
-    def start(self, q_meas: np.ndarray) -> np.ndarray:
-        """Soften the arm and take the measured grasp as theta = 0; returns the set point to hold."""
+    def start(self, q_meas: np.ndarray, q_cmd: np.ndarray | None = None) -> np.ndarray:
+        """Soften the arm and take the measured grasp as theta = 0; returns the set point to hold.
+
+        The set point moves to the measured joints, which the squeeze has deflected, so that the soft arm
+        does not pull the grasp back; from the last set point ``q_cmd`` (when given) it moves there no
+        faster than the IK's joint speeds, the rest of the way in the cycles that follow (the IK's target
+        is the measured grasp). A jump there in one cycle ran joint 6 at 1.10 times its datasheet speed
+        (campaign seed 14 #110, a grasp turned 60 deg about its bar).
+        """
         self._stiffness = np.asarray(self.config.opening_stiffness_nm_rad, dtype=float)
         self.robot.set_stiffness(self._stiffness)
-        self.q_cmd = np.clip(q_meas, self.config.ik.lower_rad, self.config.ik.upper_rad)
-        self.ik.set_posture(self.q_cmd)
+        q_rest = np.clip(q_meas, self.config.ik.lower_rad, self.config.ik.upper_rad)
+        self.ik.set_posture(q_rest)
+        if q_cmd is None:
+            self.q_cmd = q_rest
+        else:
+            reach = np.asarray(self.config.ik.max_velocity_rad_s, dtype=float) * self.config.dt_s
+            self.q_cmd = q_cmd + np.clip(q_rest - q_cmd, -reach, reach)
         self.T_world_grasp0 = self.kinematics.T_world_grasp(q_meas)
         self._last_history_t = -math.inf
         self._stall = StallWatch(self.T_world_grasp0, self.robot.time_s(), self.config)

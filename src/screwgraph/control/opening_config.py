@@ -36,7 +36,8 @@ class OpeningConfig:
         insert_speed_m_s: peak TCP speed moving onto the bar.
         reach_tolerance_m, reach_tolerance_rad: how close the measured TCP must get to a pose.
         reach_timeout_s: extra time after a motion to get within tolerance before ``unreachable``.
-        gripper_close_time_s: time given to the gripper to close.
+        gripper_close_time_s: time given to the gripper to close (or open): at its 150 mm/s, 0.43 s from the
+            full stroke onto a 2 cm bar and 0.1 s more for the full squeeze.
         grip_width_range_m: plausible gripper widths around the bar after closing; outside: grasp failed.
         approach_stiffness_nm_rad, opening_stiffness_nm_rad: joint impedance of the two stages.
         stiffen_within_rad: a soft end stop in the impedance. Within this of a datasheet range's end, a
@@ -135,7 +136,7 @@ class OpeningConfig:
     reach_tolerance_m: float = 0.005
     reach_tolerance_rad: float = float(np.deg2rad(3.0))
     reach_timeout_s: float = 2.0
-    gripper_close_time_s: float = 0.6
+    gripper_close_time_s: float = 0.8
     grip_width_range_m: tuple[float, float] = (0.008, 0.05)
     approach_stiffness_nm_rad: tuple[float, ...] = APPROACH_STIFFNESS_NM_RAD
     opening_stiffness_nm_rad: tuple[float, ...] = OPENING_STIFFNESS_NM_RAD

@@ -176,7 +176,7 @@ class OpeningController:
                 self.setpoints.append((stepped, np.array(self.q_cmd, dtype=float)))
             if next_phase == "open":
                 self._enter("open")
-                self.q_cmd = self._opening.start(q_meas)
+                self.q_cmd = self._opening.start(q_meas, self.q_cmd)
             elif next_phase in FAILURES:
                 self._fail(next_phase)
             elif next_phase is not None:

@@ -22,8 +22,9 @@ the handle) and presses the flap's inner face near that edge, the gripper closed
 tilted away from the arm, ``tilts_deg``), along the estimated arc until the estimate says the flap is
 ``overshoot_rad`` past the target. Every pose is checked by IK before the grasp lets go.
 
-Phases (:data:`PHASES`): ``release`` (the gripper opens at the last set point), ``back_off`` (back along
-the approach, and along a bar that runs towards the edge: ``back_offs_m``), ``round_edge`` (beyond the
+Phases (:data:`PHASES`): ``release`` (the set point comes to the measured joints for ``relax_s``, then
+the gripper opens), ``back_off`` (back along the approach, and along a bar that runs towards the edge:
+``back_offs_m``), ``round_edge`` (beyond the
 free edge, outer side, the gripper turned halfway), ``over_edge`` (beyond it, inner side, in the press's
 orientation: a joint-space move, :data:`JOINT_PHASES`), ``descend`` (above the contact), ``push`` (the
 arc, the set point ``press_m`` into the face, never more than ``max_lead_rad`` ahead of the measured
@@ -97,6 +98,12 @@ class PushConfig:
     """the push's set point lies this far into the face: the impedance's press"""
     overshoot_rad: float = math.radians(6.0)
     """the push ends this far past the target (by the robot's measure)"""
+    relax_s: float = 0.3
+    """before letting go, the set point walks this long to the measured joints (the arm stops pulling)"""
+    contact_press_m: float = 0.005
+    """a push cycle with the set point's tips this far or more beyond the measured ones, into the face, counts
+    as pressing on the flap (:attr:`PushFinish.pressed_fraction`)"""
+    """before letting go, the set point walks this long to the measured joints (the arm stops pulling)"""
     push_speed_m_s: float = 0.05
     move_speed_m_s: float = 0.12
     move_speed_rad_s: float = 0.8
@@ -250,6 +257,8 @@ class PushFinish:
         #: The contact's distance from the estimated hinge (m): the push's rate along the arc.
         self._lever_m = max(hinge_lever_m(xi, plan.contact), 0.05)
         away = plan.contact - kinematics.T_world_base[:3, 3]
+        # Checked from where the arm is: the set point first comes there (``release``).
+        q_start = np.clip(np.asarray(robot.joint_positions(), dtype=float), opening.ik.lower_rad, opening.ik.upper_rad)
         self.feasible, self.infeasible_reason, self.tilt_deg, self.back_off_m = False, "", None, None
         reasons = []
         for back_off in config.back_offs_m:
@@ -258,7 +267,7 @@ class PushFinish:
                 self._waypoints = self._transit(back_off)
                 if self._waypoints is None:
                     break
-                ok, why = self._check(self.q_cmd)
+                ok, why = self._check(q_start)
                 if ok:
                     self.feasible, self.tilt_deg, self.back_off_m = True, float(tilt), back_off
                     break
@@ -272,6 +281,8 @@ class PushFinish:
         self._bad_since: float | None = None
         self._phi_cmd = 0.0
         self._best = (0.0, self._phase_t0)
+        self._let_go_t: float | None = None
+        self._pressed: list[bool] = []
 
     # --- planning ----------------------------------------------------------------------------------
 
@@ -322,6 +333,10 @@ class PushFinish:
             q, ok = ik.solve(q, T, dt_s=self.opening.dt_s, max_steps=400, tolerance_m=5e-3, tolerance_rad=3e-2)
             if not ok:
                 return False, f"the arm cannot reach the push's {name.replace('_', ' ')} pose"
+            # The IK's floor limit slows a geom coming down to the floor; from an arm already on it, a solve can
+            # still end below it (seed 14 #9: backing off 6 cm from a wrist on the floor, 2.3 cm into it).
+            if self.kinematics.lowest_point_world_m(q) < 0.0:
+                return False, f"the arm would go through the floor at the push's {name.replace('_', ' ')} pose"
             self._q_at[name] = q
         return True, ""
 
@@ -330,6 +345,12 @@ class PushFinish:
     @property
     def finished(self) -> bool:
         return self.phase in ("done", "failed")
+
+    @property
+    def pressed_fraction(self) -> float | None:
+        """The fraction of the push's cycles (once the tips passed the planned contact) that pressed on the
+        flap (``contact_press_m``): the robot's evidence that it moved the flap, not the air; None before."""
+        return None if not self._pressed else sum(self._pressed) / len(self._pressed)
 
     def _enter(self, phase: str, t: float) -> None:
         self.phase, self._phase_t0 = phase, t
@@ -368,9 +389,17 @@ class PushFinish:
         q_meas = np.asarray(self.robot.joint_positions(), dtype=float)
         if self.phase == "release":
             if not self.events:
-                self.robot.set_gripper(False)
                 self.events.append((t, "push: release"))
-            elif t - self._phase_t0 >= o.gripper_close_time_s:
+            if self._let_go_t is None:
+                # First the set point comes to the measured joints (at the IK's speeds), so that the soft arm no
+                # longer pulls on the part; letting go with it pulling moved a flap 13 deg (seed 14 #129).
+                reach = o.ik.max_velocity_rad_s * o.dt_s
+                q_rest = np.clip(q_meas, o.ik.lower_rad, o.ik.upper_rad)
+                self.q_cmd = self.q_cmd + np.clip(q_rest - self.q_cmd, -reach, reach)
+                if t - self._phase_t0 >= self.config.relax_s:
+                    self.robot.set_gripper(False)
+                    self._let_go_t = t
+            elif t - self._let_go_t >= o.gripper_close_time_s:
                 self.robot.set_stiffness(np.asarray(o.approach_stiffness_nm_rad))  # accurate moves round the edge
                 self._start_move("back_off", t)
         elif self.phase in JOINT_PHASES:
@@ -420,10 +449,19 @@ class PushFinish:
         self._best = (0.0, t)
         self._enter("push", t)
 
+    def _press_m(self, q_meas: np.ndarray, phi: float) -> float:
+        """How far the set point's tips lie beyond the measured ones, into the face turned by ``phi`` (m):
+        about ``press_m`` or more while the pads press on the flap, near 0 in the air."""
+        T, T_cmd = self.kinematics.T_world_grasp(q_meas), self.kinematics.T_world_grasp(self.q_cmd)
+        lag = (T_cmd[:3, 3] + TIP_OFFSET_M * T_cmd[:3, 2]) - (T[:3, 3] + TIP_OFFSET_M * T[:3, 2])
+        return float(lag @ (exp_twist_matrix(self.plan.xi_world, phi)[:3, :3] @ self.plan.normal))
+
     def _push_cycle(self, q_meas: np.ndarray, t: float) -> None:
         c, o = self.config, self.opening
         phi = self._contact_progress(q_meas)
         self.pushed_rad = max(self.pushed_rad, phi)
+        if phi > 0.0:
+            self._pressed.append(self._press_m(q_meas, phi) >= c.contact_press_m)
         if phi >= self.plan.push_rad:
             T = self.kinematics.T_world_grasp(self.q_cmd)
             T_up = T.copy()

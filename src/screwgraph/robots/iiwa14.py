@@ -25,6 +25,8 @@ Where the numbers come from:
                           drive); keeps the light wrist stable at a 2 ms step         the wrist stable
     gripper               stroke 0-85 mm, grip force limit 140 N, mass 0.9 kg         Robotiq 2F-85 spec
                           (20-235 N), simplified to two sliding pads
+    gripper speed         150 mm/s, the pads' reference never faster (the servo       Robotiq 2F-85 spec
+                          alone closed 85 mm in 20 ms)                               (20-150 mm/s)
     ====================  ==========================================================  ====================
 
 TCP convention: the site ``grasp`` lies midway between the finger pads, at the centre of their length
@@ -87,6 +89,8 @@ HOME_Q_RAD = np.array([0.0, _HOME_Q2, 0.0, _HOME_Q4, 0.0, math.pi / 2 - _HOME_Q2
 FLANGE_OFFSET_M = 0.045  # J7 to flange, Drake iiwa14 URDF
 GRIPPER_STROKE_M = 0.085
 GRIP_FORCE_N = 140.0
+#: The fastest the pads open or close (m/s, of the width): the Robotiq 2F-85's top speed.
+GRIPPER_SPEED_M_S = 0.15
 _FINGER_BASE_M = 0.09  # flange to the root of the finger pads (housing length)
 PAD_HALF_SIZE_M = (0.011, 0.005, 0.0275)  # pad half-sizes x (width), y (thickness), z (length), m
 HOUSING_HALF_SIZE_M = (0.03, 0.055, _FINGER_BASE_M / 2)  # the housing box between flange and pads, m

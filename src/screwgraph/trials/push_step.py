@@ -48,7 +48,10 @@ def finish_record(record: dict, push: PushFinish) -> dict:
     """``record`` with how the push ended."""
     record = dict(record)
     record["pushed_deg"] = round(math.degrees(push.pushed_rad), 1)
+    pressed = push.pressed_fraction
+    record["pressed_fraction"] = None if pressed is None else round(pressed, 3)
     record["failure"] = push.failure
     record["summary"] = (f"{record['summary']}: pushed {record['pushed_deg']:.0f} deg"
+                         + ("" if pressed is None else f", pressing on it {100 * pressed:.0f} % of the way")
                          + ("" if push.failure is None else f", then {push.failure}"))
     return record

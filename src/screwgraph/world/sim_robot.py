@@ -28,6 +28,7 @@ from screwgraph.robots.iiwa14 import (
     FINGER_JOINT_NAMES,
     GRASP_SITE,
     GRIPPER_ACTUATOR,
+    GRIPPER_SPEED_M_S,
     GRIPPER_STROKE_M,
     JOINT_LIMITS,
 )
@@ -101,6 +102,9 @@ class SimRobot:
         self.set_stiffness(DEFAULT_STIFFNESS_NM_RAD if stiffness_nm_rad is None else stiffness_nm_rad)
         self._q_desired = data.qpos[self._qadr].copy()
         self._tau_max = JOINT_LIMITS.torque_nm.copy()
+        # The pads' width reference, walked towards the commanded width at GRIPPER_SPEED_M_S; it starts at the
+        # pads' width, so they hold still until commanded.
+        self._gripper_ref = self._gripper_goal = min(self.gripper_width_m(), GRIPPER_STROKE_M)
 
     def _lookup_indices(self, prefix: str) -> None:
         """Find the robot's joints, actuators and site in the model by name."""
@@ -155,7 +159,8 @@ class SimRobot:
 
     def set_gripper(self, closed: bool, open_width_m: float | None = None) -> None:
         """Close the gripper (squeeze with the full grip force) or open it: to the full stroke, or to
-        ``open_width_m`` (m, in (0, stroke])."""
+        ``open_width_m`` (m, in (0, stroke]). The pads move at most ``GRIPPER_SPEED_M_S`` (the 2F-85's
+        150 mm/s): from the full stroke onto a 2 cm bar in 0.43 s, the full force 0.1 s later."""
         if open_width_m is not None:
             try:
                 width = float(open_width_m)
@@ -165,7 +170,7 @@ class SimRobot:
                 raise InputError(f"open_width_m must be in (0, {GRIPPER_STROKE_M}] m (the stroke), got {open_width_m!r}")
         else:
             width = GRIPPER_STROKE_M
-        self.data.ctrl[self._gripper_act] = 0.0 if closed else width
+        self._gripper_goal = 0.0 if closed else width
 
     def gripper_width_m(self) -> float:
         """Distance between the inner faces of the finger pads, m."""
@@ -179,9 +184,12 @@ class SimRobot:
         if n_steps < 1 or abs(n_steps * h - dt_s) > 1e-6 * h:
             raise InputError(f"dt_s must be a positive multiple of the {h} s physics step, got {dt_s!r}")
         m, d = self.model, self.data
+        stride = GRIPPER_SPEED_M_S * h
         for _ in range(n_steps):
             mujoco.mj_step1(m, d)
             d.ctrl[self._acts] = self._torque()
+            self._gripper_ref += min(max(self._gripper_goal - self._gripper_ref, -stride), stride)
+            d.ctrl[self._gripper_act] = self._gripper_ref
             mujoco.mj_step2(m, d)
         # mj_step2 leaves body and site poses at the pre-step state; bring them up to date for cameras
         # and ground-truth queries (a few microseconds, unlike a full mj_forward).
