@@ -190,8 +190,19 @@ def test_no_push_without_a_hinge_or_the_part_s_points():
     assert push is None and record == {"pushed": False, "reason": "no hinge estimated"}
     record, push = plan_flap_push(None, None, object(), 1.0)
     assert push is None and record["reason"] == "no hinge estimated"
-    record, push = plan_flap_push(_Estimate(JointType.REVOLUTE), None, None, 1.0)
+    class _Stopped:
+        """A controller whose grasp stopped at ``theta`` along the synthetic bottom flap."""
+
+        def __init__(self, theta):
+            self.T_world_grasp0, T_now = _grasp0(), _opened(XI_BOTTOM, theta)
+            self.robot = type("Robot", (), {"joint_positions": lambda _: np.zeros(7)})()
+            self.kinematics = type("Kinematics", (), {"T_world_grasp": lambda _, q: T_now})()
+
+    record, push = plan_flap_push(_Estimate(JointType.REVOLUTE), _Stopped(math.radians(40.0)), None, math.radians(60.0))
     assert push is None and "the part's points were not seen" in record["reason"]
+    # Past the target, that is the reason, not the view (the demo's top flap stopped at 65 of 60 deg).
+    record, push = plan_flap_push(_Estimate(JointType.REVOLUTE), _Stopped(math.radians(65.0)), None, math.radians(60.0))
+    assert push is None and record["reason"] == "the estimate says it opened 65 deg, the target reached"
 
 
 class _KinematicRobot:

@@ -148,7 +148,8 @@ class PushPlan:
 def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarray, part_points_world,
               target_rad: float, config: PushConfig = PushConfig()) -> PushPlan:
     """Where a push finishes the opening, from the estimate and the part's points as the camera saw them
-    before the opening (closed); see the module docstring. ``reason`` says why not, or what was planned."""
+    before the opening (closed; None if not seen); see the module docstring. ``reason`` says why not, or
+    what was planned (the estimate is judged first: a flap, not yet at the target)."""
     xi = np.asarray(xi_world, dtype=float)
     if xi.shape != (6,) or not np.all(np.isfinite(xi)):
         raise InputError(f"xi_world must be 6 finite numbers, got {xi_world!r}")
@@ -167,6 +168,8 @@ def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarra
     push = target_rad + config.overshoot_rad - theta
     if push <= config.overshoot_rad:
         return PushPlan(f"the estimate says it opened {math.degrees(theta):.0f} deg, the target reached")
+    if part_points_world is None:
+        return PushPlan("the part's points were not seen (no view, or clear_of_view off)")
     points = np.asarray(part_points_world, dtype=float).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) < 10:

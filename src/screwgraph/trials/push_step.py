@@ -31,11 +31,10 @@ def plan_flap_push(estimate, controller: OpeningController, seen, target_rad: fl
     """(record, the push to run or None) after ``controller`` failed: see the module docstring."""
     if estimate is None or estimate.joint_type is not JointType.REVOLUTE:
         return {"pushed": False, "reason": "no hinge estimated"}, None
-    if seen is None:
-        return {"pushed": False, "reason": "the part's points were not seen (no view, or clear_of_view off)"}, None
     q_meas = controller.robot.joint_positions()
     T_now = controller.kinematics.T_world_grasp(q_meas)
-    plan = plan_push(estimate.twist_world, controller.T_world_grasp0, T_now, seen.part_world, target_rad, config)
+    plan = plan_push(estimate.twist_world, controller.T_world_grasp0, T_now, None if seen is None else seen.part_world,
+                     target_rad, config)
     if plan.contact is None:
         return {"pushed": False, "reason": plan.reason}, None
     push = PushFinish(controller.robot, controller.kinematics, plan, controller.q_cmd, controller.config, config)
