@@ -265,6 +265,47 @@ def test_the_push_lets_go_goes_round_the_edge_and_presses_on_to_past_the_target(
     assert push.pressed_fraction == 0.0
 
 
+def test_the_push_lets_go_only_once_the_set_point_has_come_to_the_measured_joints():
+    """Seed 14 #129: letting go while the soft arm pulled 2 cm past the grasp moved the flap 13 deg."""
+    from screwgraph.control.differential_ik import DifferentialIK
+    from screwgraph.control.opening_config import OpeningConfig
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    class HeldArm(_KinematicRobot):
+        """Held by the part at ``q_held`` whatever its set point, until the gripper opens."""
+
+        def __init__(self, q_held):
+            super().__init__(q_held)
+            self.q_held, self.commands = np.array(q_held, dtype=float), []
+
+        def joint_positions(self):
+            return self.q_held.copy()
+
+        def command_joint_positions(self, q):
+            self.commands.append((len(self.gripper), np.array(q, dtype=float)))
+
+    kinematics = RobotKinematics(base_pose_world((0.0, 0.0, 0.3), 0.0))
+    T_now = _opened(XI_BOTTOM, math.radians(40.0))
+    T_now[:3, :3] = exp_twist_matrix(XI_BOTTOM, 0.7 * math.radians(40.0))[:3, :3] @ _grasp0()[:3, :3]
+    config = OpeningConfig()
+    q_held, ok = DifferentialIK(kinematics, config.ik).solve(HOME_Q_RAD, T_now, max_steps=3000)
+    assert ok
+    q_pulling = q_held + np.array([0.03, -0.03, 0.0, 0.03, 0.0, -0.03, 0.0])  # the set point pulling on
+    robot = HeldArm(q_held)
+    push = PushFinish(robot, kinematics, plan_push(XI_BOTTOM, _grasp0(), T_now, _face_points(), math.radians(60.0)),
+                      q_pulling, config)
+    assert push.feasible, push.infeasible_reason
+    while not robot.gripper and robot.t < 2.0:
+        push.cycle()
+    assert robot.gripper == [False] and robot.t >= PushConfig().relax_s
+    before = [q for opened, q in robot.commands if opened == 0]
+    np.testing.assert_allclose(before[-1], q_held, atol=1e-9)  # let go where the arm is
+    steps = np.abs(np.diff([q_pulling] + before, axis=0))
+    assert np.all(steps <= config.ik.max_velocity_rad_s * config.dt_s + 1e-12)  # and got there no faster than the IK
+
+
 def test_a_push_whose_poses_would_go_through_the_floor_is_not_started():
     """Seed 14 #9: from a wrist on the floor, the IK's solve backed off 2.3 cm into it."""
     from screwgraph.control.differential_ik import DifferentialIK
