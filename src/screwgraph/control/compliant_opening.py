@@ -36,7 +36,7 @@ import gtsam
 import numpy as np
 
 from screwgraph.control.cpu_stopwatch import CpuStopwatch
-from screwgraph.control.differential_ik import DifferentialIK, pose_error
+from screwgraph.control.differential_ik import DifferentialIK, pose_error, step_towards
 from screwgraph.control.estimate_supervisor import EstimateSupervisor
 from screwgraph.control.exploration import Exploration
 from screwgraph.control.grasp_motions import follow_measured_rotation
@@ -129,11 +129,7 @@ class CompliantOpening:
         self.robot.set_stiffness(self._stiffness)
         q_rest = np.clip(q_meas, self.config.ik.lower_rad, self.config.ik.upper_rad)
         self.ik.set_posture(q_rest)
-        if q_cmd is None:
-            self.q_cmd = q_rest
-        else:
-            reach = np.asarray(self.config.ik.max_velocity_rad_s, dtype=float) * self.config.dt_s
-            self.q_cmd = q_cmd + np.clip(q_rest - q_cmd, -reach, reach)
+        self.q_cmd = q_rest if q_cmd is None else step_towards(q_cmd, q_rest, self.config.ik, self.config.dt_s)
         self.T_world_grasp0 = self.kinematics.T_world_grasp(q_meas)
         self._last_history_t = -math.inf
         self._stall = StallWatch(self.T_world_grasp0, self.robot.time_s(), self.config)

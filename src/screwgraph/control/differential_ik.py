@@ -113,6 +113,15 @@ class IKConfig:
         return JOINT_LIMITS.upper_rad - self.limit_margin_rad
 
 
+def step_towards(q_from: np.ndarray, q_goal: np.ndarray, config: IKConfig, dt_s: float) -> np.ndarray:
+    """One cycle's set point from ``q_from`` towards ``q_goal`` (taken inside the IK's ranges), each joint
+    moving no more than the IK's speed bound allows in ``dt_s``: how a set point comes to the measured joints
+    without a jump (the opening's start, the push's letting go)."""
+    reach = config.max_velocity_rad_s * dt_s
+    q_goal = np.clip(q_goal, config.lower_rad, config.upper_rad)
+    return q_from + np.clip(q_goal - q_from, -reach, reach)
+
+
 def pose_error(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
     """(distance m, rotation angle rad) between two poses."""
     distance = float(np.linalg.norm(T_world_a[:3, 3] - T_world_b[:3, 3]))

@@ -24,8 +24,8 @@ tilted away from the arm, ``tilts_deg``), along the estimated arc until the esti
 
 Phases (:data:`PHASES`): ``release`` (the set point comes to the measured joints for ``relax_s``, then
 the gripper opens), ``back_off`` (back along the approach, and along a bar that runs towards the edge:
-``back_offs_m``), ``round_edge`` (beyond the
-free edge, outer side, the gripper turned halfway), ``over_edge`` (beyond it, inner side, in the press's
+``back_offs_m``), ``round_edge`` (beyond the free edge, outer side, the gripper turned halfway),
+``over_edge`` (beyond it, inner side, in the press's
 orientation: a joint-space move, :data:`JOINT_PHASES`), ``descend`` (above the contact), ``push`` (the
 arc, the set point ``press_m`` into the face, never more than ``max_lead_rad`` ahead of the measured
 contact), ``lift``, then ``done``; or ``failed`` (the set point stayed ``tracking_limit_m`` off its target
@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from screwgraph.control.differential_ik import DifferentialIK, pose_error
+from screwgraph.control.differential_ik import DifferentialIK, pose_error, step_towards
 from screwgraph.control.grasp_motions import CartesianMove, JointMove, offset_along_approach
 from screwgraph.control.opening_config import OpeningConfig
 from screwgraph.control.opening_schedule import exp_twist_matrix, hinge_lever_m, measured_progress
@@ -103,7 +103,6 @@ class PushConfig:
     contact_press_m: float = 0.005
     """a push cycle with the set point's tips this far or more beyond the measured ones, into the face, counts
     as pressing on the flap (:attr:`PushFinish.pressed_fraction`)"""
-    """before letting go, the set point walks this long to the measured joints (the arm stops pulling)"""
     push_speed_m_s: float = 0.05
     move_speed_m_s: float = 0.12
     move_speed_rad_s: float = 0.8
@@ -364,10 +363,13 @@ class PushFinish:
         self.phase = "failed"
         self.events.append((t, f"push failed: {why}"))
 
-    def _contact_progress(self, q_meas: np.ndarray) -> float:
+    def _tips(self, q: np.ndarray) -> np.ndarray:
+        """Where the closed pads' tips are with the joints at ``q`` (world, m)."""
+        T = self.kinematics.T_world_grasp(q)
+        return T[:3, 3] + TIP_OFFSET_M * T[:3, 2]
+
+    def _contact_progress(self, tips: np.ndarray) -> float:
         """The tips' angle about the estimated axis from the push's start (the robot's measure)."""
-        T = self.kinematics.T_world_grasp(q_meas)
-        tips = T[:3, 3] + TIP_OFFSET_M * T[:3, 2]
         T0 = np.eye(4)
         T0[:3, 3] = self.plan.contact
         T1 = np.eye(4)
@@ -396,9 +398,7 @@ class PushFinish:
             if self._let_go_t is None:
                 # First the set point comes to the measured joints (at the IK's speeds), so that the soft arm no
                 # longer pulls on the part; letting go with it pulling moved a flap 13 deg (seed 14 #129).
-                reach = o.ik.max_velocity_rad_s * o.dt_s
-                q_rest = np.clip(q_meas, o.ik.lower_rad, o.ik.upper_rad)
-                self.q_cmd = self.q_cmd + np.clip(q_rest - self.q_cmd, -reach, reach)
+                self.q_cmd = step_towards(self.q_cmd, q_meas, o.ik, o.dt_s)
                 if t - self._phase_t0 >= self.config.relax_s:
                     self.robot.set_gripper(False)
                     self._let_go_t = t
@@ -452,19 +452,19 @@ class PushFinish:
         self._best = (0.0, t)
         self._enter("push", t)
 
-    def _press_m(self, q_meas: np.ndarray, phi: float) -> float:
-        """How far the set point's tips lie beyond the measured ones, into the face turned by ``phi`` (m):
+    def _press_m(self, tips: np.ndarray, phi: float) -> float:
+        """How far the set point's tips lie beyond the measured ``tips``, into the face turned by ``phi`` (m):
         about ``press_m`` or more while the pads press on the flap, near 0 in the air."""
-        T, T_cmd = self.kinematics.T_world_grasp(q_meas), self.kinematics.T_world_grasp(self.q_cmd)
-        lag = (T_cmd[:3, 3] + TIP_OFFSET_M * T_cmd[:3, 2]) - (T[:3, 3] + TIP_OFFSET_M * T[:3, 2])
+        lag = self._tips(self.q_cmd) - tips
         return float(lag @ (exp_twist_matrix(self.plan.xi_world, phi)[:3, :3] @ self.plan.normal))
 
     def _push_cycle(self, q_meas: np.ndarray, t: float) -> None:
         c, o = self.config, self.opening
-        phi = self._contact_progress(q_meas)
+        tips = self._tips(q_meas)
+        phi = self._contact_progress(tips)
         self.pushed_rad = max(self.pushed_rad, phi)
         if phi > 0.0:
-            self._pressed.append(self._press_m(q_meas, phi) >= c.contact_press_m)
+            self._pressed.append(self._press_m(tips, phi) >= c.contact_press_m)
         if phi >= self.plan.push_rad:
             T = self.kinematics.T_world_grasp(self.q_cmd)
             T_up = T.copy()
