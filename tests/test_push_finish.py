@@ -329,3 +329,111 @@ def test_a_push_whose_poses_would_go_through_the_floor_is_not_started():
                                                                 math.radians(60.0)), q)
     assert not push.feasible
     assert "the arm would go through the floor at the push's back off pose" in push.infeasible_reason
+
+
+def test_a_carry_back_lets_go_that_much_earlier_on_the_arc():
+    """Where no back-off is reachable, the grasp may carry the flap back first (seed 15 #141, #297)."""
+    target = math.radians(60.0)
+    carried = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(45.0)), _face_points(), target,
+                        carry_back_rad=math.radians(10.0))
+    there = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(35.0)), _face_points(), target)
+    assert carried.contact is not None, carried.reason
+    assert carried.carry_back_rad == pytest.approx(math.radians(10.0)) and there.carry_back_rad == 0.0
+    assert carried.theta_now_rad == pytest.approx(math.radians(35.0), abs=1e-9)
+    assert carried.push_rad == pytest.approx(there.push_rad, abs=1e-9)
+    assert carried.contact == pytest.approx(there.contact, abs=1e-9)
+    assert carried.T_world_grasp_now == pytest.approx(_opened(XI_BOTTOM, math.radians(35.0)), abs=1e-9)
+    assert carried.reason == "carry it back 10 deg, then push the flap 31 deg on from the estimated 35"
+    # Not back past where the opening started.
+    short = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(8.0)), _face_points(), target,
+                      carry_back_rad=math.radians(10.0))
+    assert short.contact is None and short.reason == "the estimate says it opened 8 deg: too little to carry it back 10 deg"
+    with pytest.raises(InputError, match="carry_back_rad must be an angle of 0 or more"):
+        plan_push(XI_BOTTOM, _grasp0(), _grasp0(), _face_points(), target, carry_back_rad=-0.1)
+
+
+@pytest.mark.parametrize("value", [(0.0,), (10.0, 50.0), ("far",)])
+def test_bad_carry_backs_are_refused(value):
+    with pytest.raises(InputError, match="PushConfig.carry_backs_deg must be angles above 0 and up to 45 deg"):
+        PushConfig(carry_backs_deg=value)
+
+
+def test_a_carried_back_push_carries_the_flap_back_along_the_arc_before_letting_go():
+    from screwgraph.control.differential_ik import DifferentialIK
+    from screwgraph.control.opening_config import OpeningConfig
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    kinematics = RobotKinematics(base_pose_world((0.0, 0.0, 0.3), 0.0))
+    T_now = _opened(XI_BOTTOM, math.radians(45.0))
+    T_now[:3, :3] = exp_twist_matrix(XI_BOTTOM, 0.7 * math.radians(45.0))[:3, :3] @ _grasp0()[:3, :3]
+    q, ok = DifferentialIK(kinematics, OpeningConfig().ik).solve(HOME_Q_RAD, T_now, max_steps=3000)
+    assert ok
+    T_start = kinematics.T_world_grasp(q)  # within the IK's tolerance of T_now
+    plan = plan_push(XI_BOTTOM, _grasp0(), T_start, _face_points(), math.radians(60.0),
+                     carry_back_rad=math.radians(15.0))
+    robot = _KinematicRobot(q)
+    push = PushFinish(robot, kinematics, plan, q)
+    assert push.feasible, push.infeasible_reason
+    def angle_deg(p):  # the grasp's angle about the hinge, from where the opening started
+        d, d0 = p - HINGE_POINT, HANDLE - HINGE_POINT
+        return math.degrees(math.atan2(-d[0], d[2]) - math.atan2(-d0[0], d0[2]))
+
+    angles, off_arc = [], []
+    while not robot.gripper and robot.t < 10.0:
+        push.cycle()
+        p = kinematics.T_world_grasp(robot.q)[:3, 3]
+        angles.append(angle_deg(p))
+        off_arc.append(abs(np.linalg.norm((p - HINGE_POINT)[[0, 2]]) - np.linalg.norm((HANDLE - HINGE_POINT)[[0, 2]])))
+    assert robot.gripper == [False]
+    assert [e for _, e in push.events][:2] == ["push: carry_back", "push: release"]
+    assert angles[0] == pytest.approx(45.0, abs=1.0) and angles[-1] == pytest.approx(30.0, abs=1.0)
+    assert np.all(np.diff(angles) < 0.05)  # back, never on
+    assert max(off_arc) < 5e-3  # along the estimated arc, within the IK's tracking
+    np.testing.assert_allclose(kinematics.T_world_grasp(robot.q), plan.T_world_grasp_now, atol=5e-3)
+
+
+def test_the_push_step_tries_carry_backs_in_turn_when_no_back_off_is_reachable(monkeypatch):
+    from screwgraph.screw import JointType
+    from screwgraph.trials import push_step
+
+    class _Estimate:
+        joint_type, twist_world = JointType.REVOLUTE, XI_BOTTOM
+
+    class _Stopped:
+        def __init__(self, theta):
+            self.T_world_grasp0, T_now = _grasp0(), _opened(XI_BOTTOM, theta)
+            self.robot = type("Robot", (), {"joint_positions": lambda _: np.zeros(7)})()
+            self.kinematics = type("Kinematics", (), {"T_world_grasp": lambda _, q: T_now})()
+            self.q_cmd, self.config = np.zeros(7), None
+
+    tried = []
+
+    def push_finish(feasible_from_deg):
+        class _Push:
+            def __init__(self, robot, kinematics, plan, q_cmd, opening, config):
+                tried.append(round(math.degrees(plan.carry_back_rad)))
+                self.feasible = tried[-1] >= feasible_from_deg
+                self.infeasible_reason = "the arm cannot reach the push's back off pose"
+        return _Push
+
+    seen = type("Seen", (), {"part_world": _face_points()})()
+    monkeypatch.setattr(push_step, "PushFinish", push_finish(20))
+    record, push = push_step.plan_flap_push(_Estimate(), _Stopped(math.radians(45.0)), seen, math.radians(60.0))
+    assert tried == [0, 10, 20] and push is not None
+    assert record == {"pushed": True, "carry_back_deg": 20.0,
+                      "summary": "carry it back 20 deg, then push the flap 41 deg on from the estimated 25"}
+    tried.clear()
+    monkeypatch.setattr(push_step, "PushFinish", push_finish(90))
+    record, push = push_step.plan_flap_push(_Estimate(), _Stopped(math.radians(45.0)), seen, math.radians(60.0))
+    assert tried == [0, 10, 20] and push is None
+    assert record["reason"] == ("the arm cannot reach the push's back off pose; carried back 10 deg: the arm cannot "
+                                "reach the push's back off pose; carried back 20 deg: the arm cannot reach the "
+                                "push's back off pose")
+    tried.clear()
+    # Never back to where pressing down would not open it.
+    record, push = push_step.plan_flap_push(_Estimate(), _Stopped(math.radians(30.0)), seen, math.radians(60.0))
+    assert tried == [0] and push is None
+    assert record["reason"].endswith("carried back 10 deg: pressing down would not open it (not a bottom flap, "
+                                     "or not open far enough)")

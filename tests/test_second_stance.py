@@ -17,7 +17,7 @@ from screwgraph.errors import InputError
 from screwgraph.robot_interface import RobotInterface
 from screwgraph.robots.iiwa14 import HOME_Q_RAD
 from screwgraph.screw import JointType
-from screwgraph.trials.restand_step import estimate_guess, handle_after_release, plan_second_stance
+from screwgraph.trials.restand_step import chord_slide_guess, estimate_guess, handle_after_release, plan_second_stance
 
 
 class RecordingRobot(RobotInterface):
@@ -144,10 +144,11 @@ def test_the_parts_state_is_carried_only_to_the_same_scene():
 
 
 class _Estimate:
-    def __init__(self, joint_type, twist, covariance=None, thetas=(0.0, 0.3, 0.6)):
+    def __init__(self, joint_type, twist, covariance=None, thetas=(0.0, 0.3, 0.6), probabilities=None):
         self.joint_type, self.twist_world, self.covariance_world = joint_type, np.asarray(twist, float), covariance
         self.thetas = np.asarray(thetas)
         self.n_measurements = len(self.thetas)
+        self.type_probabilities = probabilities
 
 
 def test_the_estimate_becomes_a_guess_with_at_least_the_default_prior_spread():
@@ -249,3 +250,81 @@ def test_a_top_flap_whose_opening_left_the_workspace_opens_from_a_second_stance(
     assert stance["summary"].startswith("stood again for the first stance's estimate (revolute")
     assert r["success"] and r["opened"] >= r["target"] and r["opened_final"] >= r["target"] and r["failure"] is None
     assert r["limit_violations"] == 0 and r["velocity_violations"] == 0
+
+
+# A hinge 1 m from the handle, estimated over 0.1 rad (10 cm), with a slide nearly as likely: seed 15 #89's
+# low slider looked like this after 8 cm.
+_LONG_HINGE = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # about z through the origin; the handle at (1, 0, 0.3)
+_UNSURE = {JointType.REVOLUTE: 0.31, JointType.PRISMATIC: 0.69, JointType.RIGID: 0.0}
+
+
+def _handle_at(p):
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def test_an_unsure_hinge_estimate_has_a_slide_along_its_chord_as_alternative():
+    estimate = _Estimate(JointType.REVOLUTE, _LONG_HINGE, thetas=(0.0, 0.05, 0.1), probabilities=_UNSURE)
+    guess = chord_slide_guess(estimate, [1.0, 0.0, 0.3])
+    assert guess.joint_type is JointType.PRISMATIC and guess.kind == "estimate"
+    chord = np.array([math.cos(0.1) - 1.0, math.sin(0.1), 0.0])
+    np.testing.assert_allclose(guess.twist_world, np.r_[np.zeros(3), chord / np.linalg.norm(chord)], atol=1e-12)
+    np.testing.assert_allclose(guess.prior.covariance, np.eye(6) * 0.05**2)
+    assert guess.description == ("a slide along the chord of the first stance's hinge estimate (10 cm; a slide's "
+                                 "probability 0.69)")
+    # The chord follows the estimate's sign: the same motion with the twist and the angles negated.
+    flipped = _Estimate(JointType.REVOLUTE, -np.asarray(_LONG_HINGE), thetas=(0.0, -0.05, -0.1), probabilities=_UNSURE)
+    np.testing.assert_allclose(chord_slide_guess(flipped, [1.0, 0.0, 0.3]).twist_world, guess.twist_world, atol=1e-12)
+
+
+def test_no_slide_alternative_for_a_sure_hinge_a_slide_or_nothing_moved():
+    sure = {JointType.REVOLUTE: 0.9, JointType.PRISMATIC: 0.1, JointType.RIGID: 0.0}
+    assert chord_slide_guess(_Estimate(JointType.REVOLUTE, _LONG_HINGE, probabilities=sure), [1, 0, 0]) is None
+    assert chord_slide_guess(_Estimate(JointType.REVOLUTE, _LONG_HINGE), [1, 0, 0]) is None  # no probabilities
+    assert chord_slide_guess(_Estimate(JointType.PRISMATIC, [0, 0, 0, 1.0, 0, 0], probabilities=_UNSURE),
+                             [1, 0, 0]) is None
+    still = _Estimate(JointType.REVOLUTE, _LONG_HINGE, thetas=(0.0, 0.0), probabilities=_UNSURE)
+    assert chord_slide_guess(still, [1, 0, 0]) is None
+    assert chord_slide_guess(None, [1, 0, 0]) is None
+
+
+def test_a_second_stance_stands_for_the_slide_when_no_pose_keeps_the_hinge_estimate_s_path_inside(monkeypatch):
+    from types import SimpleNamespace
+
+    from screwgraph.trials import restand_step
+    from screwgraph.trials.trial_config import TrialConfig
+
+    config = TrialConfig(base="mobile")
+    here = SimpleNamespace(robot_base_position_world_m=(0.0, 0.0, 0.3), robot_base_yaw_deg=0.0)
+    there = SimpleNamespace(robot_base_position_world_m=(0.2, 0.3, 0.3), robot_base_yaw_deg=30.0)
+    asked = []
+
+    def stance(inside_for):
+        def choose(desc, T, guess, cfg, bar, seen=None):
+            asked.append(guess.joint_type)
+            inside = ["drawer"] + ([f"prior ({guess.joint_type.value})"] if guess.joint_type in inside_for else [])
+            return there, {"inside": inside, "joint_type": guess.joint_type.value}, None
+        return choose
+
+    estimate = _Estimate(JointType.REVOLUTE, _LONG_HINGE, thetas=(0.0, 0.05, 0.1), probabilities=_UNSURE)
+    monkeypatch.setattr(restand_step, "choose_stance", stance({JointType.PRISMATIC}))
+    plan = plan_second_stance(here, estimate, _handle_at([1.0, 0.0, 0.3]), config)
+    assert asked == [JointType.REVOLUTE, JointType.PRISMATIC]
+    assert plan.moved_desc is there and plan.record["reason"] is None
+    assert plan.guess.joint_type is JointType.PRISMATIC and plan.record["guess"] == "slide along the chord"
+    assert plan.record["base"]["joint_type"] == "prismatic" and plan.record["estimate_base"]["joint_type"] == "revolute"
+    assert plan.record["estimate_type"] == "revolute"  # what the estimator said
+    # Neither path inside: no second stance, and the reason says both were tried.
+    asked.clear()
+    monkeypatch.setattr(restand_step, "choose_stance", stance(set()))
+    plan = plan_second_stance(here, estimate, _handle_at([1.0, 0.0, 0.3]), config)
+    assert asked == [JointType.REVOLUTE, JointType.PRISMATIC] and plan.moved_desc is None
+    assert plan.record["reason"] == ("no base pose keeps the estimated path inside, nor that of a slide along its "
+                                     "chord")
+    # A sure hinge is not traded for a slide.
+    asked.clear()
+    sure = _Estimate(JointType.REVOLUTE, _LONG_HINGE, thetas=(0.0, 0.05, 0.1),
+                     probabilities={JointType.REVOLUTE: 0.95, JointType.PRISMATIC: 0.05, JointType.RIGID: 0.0})
+    plan = plan_second_stance(here, sure, _handle_at([1.0, 0.0, 0.3]), config)
+    assert asked == [JointType.REVOLUTE] and plan.record["reason"] == "no base pose keeps the estimated path inside"

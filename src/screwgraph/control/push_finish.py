@@ -20,9 +20,14 @@ top of the flap down. By then the estimator knows the hinge. So the robot lets g
 round the flap's free edge (from the view: the part's farthest points from the estimated hinge, near
 the handle) and presses the flap's inner face near that edge, the gripper closed and pointing down (or
 tilted away from the arm, ``tilts_deg``), along the estimated arc until the estimate says the flap is
-``overshoot_rad`` past the target. Every pose is checked by IK before the grasp lets go.
+``overshoot_rad`` past the target. Every pose is checked by IK before the grasp lets go. Where the opening
+stopped, the arm may be at the floor or at a joint's range, with no way off the bar (campaign seed 15: 4
+of 47 bottom flaps); :func:`plan_push` can then plan to carry the flap back along the estimated arc first
+(``carry_back_rad``: the arm came that way, so it can go back), to where the gripper leaves the bar higher
+and less upturned, and push the flap on from there.
 
-Phases (:data:`PHASES`): ``release`` (the set point comes to the measured joints for ``relax_s``, then
+Phases (:data:`PHASES`): ``carry_back`` (with a carry-back only: the grasp carries the flap back along the
+estimated arc at the push's speed), ``release`` (the set point comes to the measured joints for ``relax_s``, then
 the gripper opens), ``back_off`` (back along the approach, and along a bar that runs towards the edge:
 ``back_offs_m``), ``round_edge`` (beyond the free edge, outer side, the gripper turned halfway),
 ``over_edge`` (beyond it, inner side, in the press's
@@ -56,7 +61,7 @@ from screwgraph.screw import normalize_twist
 
 __all__ = ["PHASES", "PushConfig", "PushFinish", "PushPlan", "plan_push", "pressing_rotation"]
 
-PHASES = ("release", "back_off", "round_edge", "over_edge", "descend", "push", "lift", "done", "failed")
+PHASES = ("carry_back", "release", "back_off", "round_edge", "over_edge", "descend", "push", "lift", "done", "failed")
 
 #: The phases that move in joint space to the configuration the check solved for: going over the free edge
 #: turns the gripper from the grasp's orientation to the press's (100-150 deg), which a straight TCP line
@@ -90,6 +95,9 @@ class PushConfig:
     free edge). The pads' tips clear the bar from 4 cm back; sliding along a bar that runs towards the free
     edge (a vertical bar on a flap) also lifts the gripper off the floor, and 5 cm stays short of the leg of
     a bar 15 cm or longer (the pads are 2.2 cm wide)"""
+    carry_backs_deg: tuple[float, ...] = (10.0, 20.0)
+    """how far the grasp may carry the flap back along the estimated arc before letting go, tried in turn when
+    no back-off is reachable where the opening stopped (:func:`~screwgraph.trials.push_step.plan_flap_push`)"""
     tilts_deg: tuple[float, ...] = (0.0, 20.0, 40.0, 60.0)
     """the pressing gripper's tilts from pointing down, away from the arm, tried in turn"""
     clearance_m: float = 0.10
@@ -112,7 +120,7 @@ class PushConfig:
 
     def __post_init__(self):
         for name, value in vars(self).items():
-            if name in ("back_offs_m", "tilts_deg"):
+            if name in ("back_offs_m", "tilts_deg", "carry_backs_deg"):
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise InputError(f"PushConfig.{name} must be a positive number, got {value!r}")
@@ -125,6 +133,9 @@ class PushConfig:
                              f"0.5 m, not both 0, got {self.back_offs_m!r}")
         if not self.tilts_deg or not all(isinstance(v, (int, float)) and 0.0 <= v <= 80.0 for v in self.tilts_deg):
             raise InputError(f"PushConfig.tilts_deg must be angles from 0 to 80 deg, got {self.tilts_deg!r}")
+        if not all(isinstance(v, (int, float)) and 0.0 < v <= 45.0 for v in self.carry_backs_deg):
+            raise InputError(f"PushConfig.carry_backs_deg must be angles above 0 and up to 45 deg, got "
+                             f"{self.carry_backs_deg!r}")
         if self.min_down_fraction >= 1.0:
             raise InputError(f"PushConfig.min_down_fraction must be below 1, got {self.min_down_fraction!r}")
 
@@ -135,25 +146,29 @@ class PushPlan:
 
     reason: str
     xi_world: np.ndarray | None = None  # the estimate, normalised, signed so that the opening is positive
-    theta_now_rad: float = 0.0  # the estimated opening when the grasp let go
+    theta_now_rad: float = 0.0  # the estimated opening when the grasp lets go (after any carry-back)
     push_rad: float = 0.0  # how much farther the contact must turn
     contact: np.ndarray | None = None  # on the inner face, near the free edge, now (world, m)
     edge: np.ndarray | None = None  # the free edge beside it, now
     radial: np.ndarray | None = None  # unit, from the hinge towards the edge, now
     normal: np.ndarray | None = None  # unit, the outer face's normal, now
-    T_world_grasp_now: np.ndarray | None = None
+    T_world_grasp_now: np.ndarray | None = None  # where the grasp lets go (after any carry-back)
+    carry_back_rad: float = 0.0  # how far the grasp carries the flap back along the estimate before letting go
 
 
 def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarray, part_points_world,
-              target_rad: float, config: PushConfig = PushConfig()) -> PushPlan:
+              target_rad: float, config: PushConfig = PushConfig(), carry_back_rad: float = 0.0) -> PushPlan:
     """Where a push finishes the opening, from the estimate and the part's points as the camera saw them
     before the opening (closed; None if not seen); see the module docstring. ``reason`` says why not, or
-    what was planned (the estimate is judged first: a flap, not yet at the target)."""
+    what was planned (the estimate is judged first: a flap, not yet at the target). With ``carry_back_rad``,
+    the grasp first carries the flap that far back along the estimated arc and lets go there."""
     xi = np.asarray(xi_world, dtype=float)
     if xi.shape != (6,) or not np.all(np.isfinite(xi)):
         raise InputError(f"xi_world must be 6 finite numbers, got {xi_world!r}")
     if not (math.isfinite(target_rad) and target_rad > 0.0):
         raise InputError(f"target_rad must be a positive angle, got {target_rad!r}")
+    if not (math.isfinite(carry_back_rad) and carry_back_rad >= 0.0):
+        raise InputError(f"carry_back_rad must be an angle of 0 or more, got {carry_back_rad!r}")
     if np.linalg.norm(xi[:3]) < 1e-6:
         return PushPlan("the estimate is not a hinge")
     xi, _ = normalize_twist(xi)
@@ -164,6 +179,12 @@ def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarra
     theta = measured_progress(xi, T_world_grasp0, T_world_grasp_now)
     if theta < 0.0:
         xi, w, theta = -xi, -w, -theta
+    if carry_back_rad > 0.0:
+        if carry_back_rad >= theta:
+            return PushPlan(f"the estimate says it opened {math.degrees(theta):.0f} deg: too little to carry it "
+                            f"back {math.degrees(carry_back_rad):.0f} deg")
+        T_world_grasp_now = exp_twist_matrix(xi, -carry_back_rad) @ np.asarray(T_world_grasp_now, dtype=float)
+        theta -= carry_back_rad
     push = target_rad + config.overshoot_rad - theta
     if push <= config.overshoot_rad:
         return PushPlan(f"the estimate says it opened {math.degrees(theta):.0f} deg, the target reached")
@@ -212,9 +233,12 @@ def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarra
     down = -float(tangent[2]) / max(float(np.linalg.norm(tangent)), 1e-9)
     if down < config.min_down_fraction:
         return PushPlan("pressing down would not open it (not a bottom flap, or not open far enough)")
-    return PushPlan(f"push the flap {math.degrees(push):.0f} deg on from the estimated {math.degrees(theta):.0f}",
+    carried = f"carry it back {math.degrees(carry_back_rad):.0f} deg, then " if carry_back_rad > 0.0 else ""
+    return PushPlan(f"{carried}push the flap {math.degrees(push):.0f} deg on from the estimated "
+                    f"{math.degrees(theta):.0f}",
                     xi_world=xi, theta_now_rad=float(theta), push_rad=float(push), contact=contact, edge=edge,
-                    radial=radial, normal=normal, T_world_grasp_now=np.array(T_world_grasp_now, dtype=float))
+                    radial=radial, normal=normal, T_world_grasp_now=np.array(T_world_grasp_now, dtype=float),
+                    carry_back_rad=float(carry_back_rad))
 
 
 def pressing_rotation(axis_world: np.ndarray, away_world: np.ndarray, tilt_rad: float) -> np.ndarray:
@@ -252,15 +276,17 @@ class PushFinish:
         self.robot, self.kinematics, self.plan, self.opening, self.config = robot, kinematics, plan, opening, config
         self.ik = DifferentialIK(kinematics, opening.ik)
         self.q_cmd = np.asarray(q_cmd, dtype=float)
-        self.phase, self.failure = "release", None
+        self.phase, self.failure = ("carry_back" if plan.carry_back_rad > 0.0 else "release"), None
         self.events: list[tuple[float, str]] = []
         self.pushed_rad = 0.0
         xi = plan.xi_world
         #: The contact's distance from the estimated hinge (m): the push's rate along the arc.
         self._lever_m = max(hinge_lever_m(xi, plan.contact), 0.05)
         away = plan.contact - kinematics.T_world_base[:3, 3]
-        # Checked from where the arm is: the set point first comes there (``release``).
+        # Checked from where the arm is: the set point first comes there (``release``, or ``carry_back``).
         q_start = np.clip(np.asarray(robot.joint_positions(), dtype=float), opening.ik.lower_rad, opening.ik.upper_rad)
+        #: The grasp where the opening stopped (measured): a carry-back starts there.
+        self._T_carry0 = kinematics.T_world_grasp(q_start)
         self.feasible, self.infeasible_reason, self.tilt_deg, self.back_off_m = False, "", None, None
         reasons = []
         for back_off in config.back_offs_m:
@@ -285,6 +311,7 @@ class PushFinish:
         self._best = (0.0, self._phase_t0)
         self._let_go_t: float | None = None
         self._pressed: list[bool] = []
+        self._carry_cmd, self._carried_t = 0.0, self._phase_t0
 
     # --- planning ----------------------------------------------------------------------------------
 
@@ -324,10 +351,17 @@ class PushFinish:
         n = T[:3, :3] @ self.plan.normal
         return self._tcp_at(c + press_m * n)
 
+    def _carry_pose(self, phi: float) -> np.ndarray:
+        """The grasp carried ``phi`` back along the estimated arc from where the opening stopped."""
+        return exp_twist_matrix(self.plan.xi_world, -phi) @ self._T_carry0
+
     def _check(self, q: np.ndarray) -> tuple[bool, str]:
-        """Whether IK reaches each waypoint and the push's arc (5 samples), from ``q``: before letting go."""
+        """Whether IK reaches the carry-back's arc (3 samples), each waypoint and the push's arc (5 samples),
+        from ``q``: before letting go."""
         ik = DifferentialIK(self.kinematics, self.opening.ik)
-        targets = list(self._waypoints.items()) + [
+        carry = self.plan.carry_back_rad
+        targets = [("carry back", self._carry_pose(f * carry)) for f in ((1 / 3, 2 / 3, 1.0) if carry > 0.0 else ())]
+        targets += list(self._waypoints.items()) + [
             (f"push {math.degrees(f * self.plan.push_rad):.0f} deg", self._push_pose(f * self.plan.push_rad, 0.0))
             for f in (0.0, 0.25, 0.5, 0.75, 1.0)]
         self._q_at = {}
@@ -392,8 +426,10 @@ class PushFinish:
             return
         t, o = self.robot.time_s(), self.opening
         q_meas = np.asarray(self.robot.joint_positions(), dtype=float)
-        if self.phase == "release":
-            if not self.events:
+        if self.phase == "carry_back":
+            self._carry_cycle(q_meas, t)
+        elif self.phase == "release":
+            if not self.events or self.events[-1][1] != "push: release":
                 self.events.append((t, "push: release"))
             if self._let_go_t is None:
                 # First the set point comes to the measured joints (at the IK's speeds), so that the soft arm no
@@ -420,6 +456,23 @@ class PushFinish:
         if not self.finished:
             self.robot.command_joint_positions(self.q_cmd)
         self.robot.step(o.dt_s)
+
+    def _carry_cycle(self, q_meas: np.ndarray, t: float) -> None:
+        """The grasp carries the flap back along the estimated arc at the push's speed, then lets go."""
+        if not self.events:
+            self.events.append((t, "push: carry_back"))
+        c, o = self.config, self.opening
+        carry = self.plan.carry_back_rad
+        self._carry_cmd = min(self._carry_cmd + c.push_speed_m_s / self._lever_m * o.dt_s, carry)
+        self._track(self._carry_pose(self._carry_cmd), q_meas, t)
+        if self.finished or self._carry_cmd < carry:
+            self._carried_t = t
+            return
+        # Then, once the measured grasp is there or has had ``relax_s`` to settle (the soft arm lags under
+        # the flap's weight; the push measures its contact's progress from where it starts), let go.
+        distance, _ = pose_error(self.kinematics.T_world_grasp(q_meas), self.plan.T_world_grasp_now)
+        if distance <= 2.0 * o.reach_tolerance_m or t - self._carried_t >= c.relax_s:
+            self.phase, self._phase_t0 = "release", t
 
     def _arrive(self, q_meas: np.ndarray, t: float) -> None:
         """Past the move's time: on to the next phase once the measured TCP is at the waypoint."""

@@ -10,8 +10,9 @@ opening that failed ``unreachable`` and no second stance)::
 
 Why and how: :mod:`screwgraph.control.push_finish`. This step decides whether a push applies (a revolute
 estimate of a flap that falls towards the robot, its points seen, the target not reached by the robot's own
-measure, IK reaching every pose of the push before the grasp lets go) and keeps a record of what happened:
-``{'pushed': bool, 'reason' or 'summary', 'pushed_deg', 'failure'}``. The trial is then scored as before,
+measure, IK reaching every pose of the push before the grasp lets go, where the opening stopped or else after
+carrying the flap back ``PushConfig.carry_backs_deg``) and keeps a record of what happened:
+``{'pushed': bool, 'reason' or 'summary', 'carry_back_deg', 'pushed_deg', 'failure'}``. The trial is then scored as before,
 from the part's opening (the simulator's), over both the grasp's and the push's motion.
 """
 
@@ -33,14 +34,22 @@ def plan_flap_push(estimate, controller: OpeningController, seen, target_rad: fl
         return {"pushed": False, "reason": "no hinge estimated"}, None
     q_meas = controller.robot.joint_positions()
     T_now = controller.kinematics.T_world_grasp(q_meas)
-    plan = plan_push(estimate.twist_world, controller.T_world_grasp0, T_now, None if seen is None else seen.part_world,
-                     target_rad, config)
-    if plan.contact is None:
-        return {"pushed": False, "reason": plan.reason}, None
-    push = PushFinish(controller.robot, controller.kinematics, plan, controller.q_cmd, controller.config, config)
-    if not push.feasible:
-        return {"pushed": False, "reason": push.infeasible_reason}, None
-    return {"pushed": True, "summary": plan.reason}, push
+    points = None if seen is None else seen.part_world
+    reasons = []
+    for carry_deg in (0.0, *config.carry_backs_deg):
+        plan = plan_push(estimate.twist_world, controller.T_world_grasp0, T_now, points, target_rad, config,
+                         carry_back_rad=math.radians(carry_deg))
+        if plan.contact is None:
+            if carry_deg == 0.0:
+                return {"pushed": False, "reason": plan.reason}, None
+            reasons.append(f"carried back {carry_deg:.0f} deg: {plan.reason}")
+            break
+        push = PushFinish(controller.robot, controller.kinematics, plan, controller.q_cmd, controller.config, config)
+        if push.feasible:
+            return {"pushed": True, "summary": plan.reason, "carry_back_deg": carry_deg}, push
+        reasons.append(push.infeasible_reason if carry_deg == 0.0
+                       else f"carried back {carry_deg:.0f} deg: {push.infeasible_reason}")
+    return {"pushed": False, "reason": "; ".join(reasons)}, None
 
 
 def finish_record(record: dict, push: PushFinish) -> dict:

@@ -40,7 +40,7 @@ import numpy as np
 
 from screwgraph.control.prior_source import DEFAULT_PRIOR_SIGMA, PriorGuess
 from screwgraph.estimation.factors.affordance_factor import TwistPrior
-from screwgraph.screw import JointType
+from screwgraph.screw import JointType, exp_twist
 from screwgraph.trials.base_step import choose_stance
 
 #: The base must move at least this far (m) or turn this much (deg) for a second stance to be worth it.
@@ -52,6 +52,14 @@ MIN_MOVE_M, MIN_TURN_DEG = 0.05, 5.0
 #: at 56 and 60) were skipped with the target not reached. 10 %: 66 deg or 27.5 cm, inside the schedule's
 #: 70 deg / 0.30 m turn-back.
 DONE_MARGIN = 0.10
+
+#: When no stance keeps a hinge estimate's path in reach, the slide along the chord its handle travelled is
+#: planned for instead, if the estimate gives a slide at least this probability: the estimate leans
+#: revolute when unsure (a door driven as a drawer costs more than the reverse; see
+#: :mod:`~screwgraph.estimation.type_evidence`), so a slide seen over a few centimetres may come out as a
+#: hinge about 1 m away, whose 60 deg path no stance reaches (campaign seed 15 #89 and #299: low sliders
+#: 8 and 11 cm open, a slide's probability 0.69 and 0.37, and no second stance).
+SLIDE_MIN_PROBABILITY = 0.2
 
 
 @dataclass(frozen=True)
@@ -88,6 +96,26 @@ def estimate_guess(estimate, sigma: float = DEFAULT_PRIOR_SIGMA) -> PriorGuess |
                                          f"{estimate.n_measurements} poses over {unit})")
 
 
+def chord_slide_guess(estimate, p_world: np.ndarray, sigma: float = DEFAULT_PRIOR_SIGMA) -> PriorGuess | None:
+    """The estimate's prismatic alternative, for a hinge estimate that a slide explains nearly as well: a slide
+    along the chord the point ``p_world`` (the handle at the start of the opening) travelled on the estimated
+    arc, with the default prior's ``sigma`` on every component. None unless the estimate is revolute, has
+    opened, and gives a prismatic joint at least :data:`SLIDE_MIN_PROBABILITY`."""
+    if estimate is None or estimate.joint_type is not JointType.REVOLUTE or not estimate.thetas.size:
+        return None
+    p_slide = float((estimate.type_probabilities or {}).get(JointType.PRISMATIC, 0.0))
+    theta = float(estimate.thetas[np.argmax(np.abs(estimate.thetas))])
+    p = np.asarray(p_world, dtype=float)
+    chord = exp_twist(np.asarray(estimate.twist_world, dtype=float), theta).transformFrom(p) - p
+    if p_slide < SLIDE_MIN_PROBABILITY or np.linalg.norm(chord) < 1e-3:
+        return None
+    twist = np.concatenate([np.zeros(3), chord / np.linalg.norm(chord)])
+    prior = TwistPrior(twist, np.eye(6) * sigma**2, "estimate")
+    return PriorGuess("estimate", prior, f"a slide along the chord of the first stance's hinge estimate "
+                                         f"({100 * np.linalg.norm(chord):.0f} cm; a slide's probability "
+                                         f"{p_slide:.2f})")
+
+
 def handle_after_release(T_world_handle0: np.ndarray, T_world_grasp0: np.ndarray,
                          T_world_grasp_released: np.ndarray) -> np.ndarray:
     """The handle's pose now, from the encoders alone: it moved with the grasp, from ``T_world_grasp0`` (the
@@ -114,11 +142,18 @@ def plan_second_stance(desc, estimate, T_world_handle: np.ndarray, config, bar=N
         return SecondStance(None, guess, None, {**record, "reason": "the estimate says the part opened past the target"})
     moved, base, tilt = choose_stance(desc, T_world_handle, guess, config, bar, seen=seen)
     record["base"] = base
-    label = f"prior ({guess.joint_type.value})"
     if moved is None:
         return SecondStance(None, guess, None, {**record, "reason": f"no base pose reaches the grasp: {base['failure']}"})
-    if label not in base["inside"]:
-        return SecondStance(None, guess, None, {**record, "reason": "no base pose keeps the estimated path inside"})
+    if f"prior ({guess.joint_type.value})" not in base["inside"]:
+        slide = chord_slide_guess(estimate, T_world_handle[:3, 3])
+        if slide is None:
+            return SecondStance(None, guess, None, {**record, "reason": "no base pose keeps the estimated path inside"})
+        moved, base, tilt = choose_stance(desc, T_world_handle, slide, config, bar, seen=seen)
+        record.update(base=base, estimate_base=record["base"], guess="slide along the chord")
+        if moved is None or "prior (prismatic)" not in base["inside"]:
+            return SecondStance(None, guess, None, {**record, "reason": "no base pose keeps the estimated path "
+                                                    "inside, nor that of a slide along its chord"})
+        guess = slide
     here = np.array(desc.robot_base_position_world_m, dtype=float)
     there = np.array(moved.robot_base_position_world_m, dtype=float)
     turn = abs((float(moved.robot_base_yaw_deg) - float(desc.robot_base_yaw_deg) + 180.0) % 360.0 - 180.0)
