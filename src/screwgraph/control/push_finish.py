@@ -22,7 +22,7 @@ the handle) and presses the flap's inner face near that edge, the gripper closed
 tilted away from the arm, ``tilts_deg``), along the estimated arc until the estimate says the flap is
 ``overshoot_rad`` past the target. Every pose is checked by IK before the grasp lets go. Where the opening
 stopped, the arm may be at the floor or at a joint's range, with no way off the bar (campaign seed 15: 4
-of 47 bottom flaps); :func:`plan_push` can then plan to carry the flap back along the estimated arc first
+of 48 bottom flaps); :func:`plan_push` can then plan to carry the flap back along the estimated arc first
 (``carry_back_rad``: the arm came that way, so it can go back), to where the gripper leaves the bar higher
 and less upturned, and push the flap on from there.
 

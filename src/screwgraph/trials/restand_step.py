@@ -22,8 +22,9 @@ joint. So, once per trial:
    grasp turned against the estimated opening is offered beside the straight one
    (:func:`~screwgraph.control.grasp_tilt.grasp_tilts`): the tilt that loses where a prior is wrong
    (``TrialConfig.tilt_flaps``, off by default) is safe with the joint measured. Not worth it (and not done)
-   without a moving estimate, when no pose keeps the estimate's path inside, or when the best pose is the
-   one the robot stands at, with the same straight grasp;
+   without a moving estimate, when no pose keeps the estimate's path inside (nor, for an unsure hinge
+   estimate, that of the slide along its chord: :func:`chord_slide_guess`, which then becomes the guess),
+   or when the best pose is the one the robot stands at, with the same straight grasp;
 2. the trial carries the part back and lets go
    (:class:`~screwgraph.control.return_and_release.ReturnAndRelease`), the platform moves (the world is
    rebuilt with the parts as they are), and a new controller grasps the handle where the encoders say it
