@@ -63,8 +63,9 @@ class EstimateSupervisor:
         controller followed) by more than ``stop_check_rms_m``, the estimator re-solves in batch. (The
         threshold is well above ``mismatch_rms_m``: a chord misses a door's arc by centimetres, while a
         re-solve of a revolute estimate that missed by 2.3 mm once returned prismatic, measured on a
-        right door with the wrong prior.) With ``close_after_opening`` the schedule ends when the front is
-        closed again: nothing to check then.
+        right door with the wrong prior.) Likewise an estimate whose type has a probability below
+        ``stop_check_probability``, whatever its miss: a chord misses a short arc by millimetres. With
+        ``close_after_opening`` the schedule ends when the front is closed again: nothing to check then.
         """
         c = self.config
         if self._checked_stop or not c.resolve_on_mismatch or c.close_after_opening:
@@ -74,10 +75,13 @@ class EstimateSupervisor:
         if before is None or before.joint_type is JointType.RIGID:
             return None
         rms = path_rms_m(xi_world, estimator.trajectory().positions_world)
-        if rms <= c.stop_check_rms_m:
+        sure = (before.type_probabilities or {}).get(before.joint_type, 1.0)
+        if rms <= c.stop_check_rms_m and sure >= c.stop_check_probability:
             return None
         after = estimator.solve_batch()
         if after.joint_type is before.joint_type:
             return None
-        return (f"re-solve before stopping: the {before.joint_type.value} estimate missed the path by "
-                f"{1000 * rms:.1f} mm RMS; {after.joint_type.value} now, opening on")
+        why = f"missed the path by {1000 * rms:.1f} mm RMS" if rms > c.stop_check_rms_m else \
+            f"had a probability of only {sure:.2f}"
+        return (f"re-solve before stopping: the {before.joint_type.value} estimate {why}; "
+                f"{after.joint_type.value} now, opening on")

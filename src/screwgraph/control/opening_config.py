@@ -103,6 +103,11 @@ class OpeningConfig:
         mismatch_rms_m, mismatch_check_every, max_forced_resolve_measurements: see above.
         stop_check_rms_m: before stopping at the schedule's limit, an estimate whose path misses the
             measured one by more than this is re-solved once (``EstimateSupervisor.check_before_stop``).
+        stop_check_probability: so is one whose joint type has a probability below this: an online model
+            can stay chosen from a short motion while the other's iSAM2 lags (campaign seed 15 #345: a
+            bottom flap whose handle was 13 cm from the hinge stayed prismatic at 0.53 from 3.4 cm to 5.5 cm
+            of travel, and its stall was taken for the end stop at 24 deg; a batch fit of the same 27
+            measurements says revolute at 0.994, and the chord missed the arc by less than 5 mm).
         explore: when the opening makes no progress along the current guess, probe compliantly for a
             direction the part can move in (:mod:`screwgraph.control.exploration`) instead of giving up
             (``no_motion``). It starts when the grasp has gained less than ``stall_progress_m`` for
@@ -162,6 +167,7 @@ class OpeningConfig:
     mismatch_check_every: int = 10
     max_forced_resolve_measurements: int = 100
     stop_check_rms_m: float = 0.005
+    stop_check_probability: float = 0.9
     explore: bool = True
     explore_after_s: float = 1.0
     explore_below_m: float = 0.05
@@ -195,6 +201,9 @@ class OpeningConfig:
                 and self.ik.limit_margin_rad < self.stiffen_within_rad < np.pi):
             raise InputError(f"OpeningConfig.stiffen_within_rad must be more than the IK's margin "
                              f"({self.ik.limit_margin_rad!r} rad) and less than pi, got {self.stiffen_within_rad!r}")
+        if not (isinstance(self.stop_check_probability, (int, float)) and 0.0 <= self.stop_check_probability <= 1.0):
+            raise InputError(f"OpeningConfig.stop_check_probability must be a probability from 0 to 1, got "
+                             f"{self.stop_check_probability!r}")
         if not (isinstance(self.probe_dwell_s, (int, float)) and np.isfinite(self.probe_dwell_s)
                 and self.probe_dwell_s >= 0):
             raise InputError(f"OpeningConfig.probe_dwell_s must be a non-negative number, got {self.probe_dwell_s!r}")
