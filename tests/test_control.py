@@ -507,7 +507,7 @@ class _FakeEstimator:
         self.positions = np.column_stack([0.3 * np.sin(angles), 0.3 * (1 - np.cos(angles)), np.zeros(30)])
 
     def estimate(self, covariance=False):
-        return type("Estimate", (), {"joint_type": self.type})()
+        return type("Estimate", (), {"joint_type": self.type, "type_probabilities": None})()
 
     def trajectory(self):
         return type("Trajectory", (), {"positions_world": self.positions})()
