@@ -64,6 +64,45 @@ def test_a_prior_comes_first_and_outweighs_all_the_generic_fronts_together():
     assert with_less[0].extent == pytest.approx(math.radians(60.0))
 
 
+def test_a_hinge_farther_than_any_front_is_planned_only_as_far_as_a_slide():
+    T = _handle((2.0, 1.0, 0.8))
+    far = twist_from_joint(JointType.REVOLUTE, [0, 0, 1], [2.05, 2.5, 0.8])  # 1.5 m beside the handle
+    near = twist_from_joint(JointType.REVOLUTE, [0, 0, 1], [2.05, 2.0, 0.8])  # 1.0 m: as a long door's
+    lever = math.hypot(0.05, 1.5)
+    assert opening_hypotheses(T, far, JointType.REVOLUTE)[0].extent == pytest.approx((0.25 + 0.03) / lever)
+    assert opening_hypotheses(T, near, JointType.REVOLUTE)[0].extent == \
+        pytest.approx(math.radians(60.0) + 0.03 / math.hypot(0.05, 1.0))
+
+
+def test_no_path_is_planned_into_the_floor():
+    """Seed 16 #8: a prior hinge far below a low handle swung its path into the floor and over every pose."""
+    T = _handle((2.0, 1.0, 0.33))
+    below = twist_from_joint(JointType.REVOLUTE, [0, 1, 0], [2.05, 1.0, 0.33 - 1.1])  # a flap hinged 1.1 m down
+    prior = opening_hypotheses(T, below, JointType.REVOLUTE)[0]
+    from screwgraph.control.base_placement import FLOOR_MARGIN_M
+    from screwgraph.control.opening_schedule import target_pose
+
+    assert math.radians(35.0) < prior.extent < math.radians(42.0)  # the handle reaches the floor at about 40 deg
+    heights = [target_pose(prior.twist_world, prior.extent * k / 50, T)[2, 3] for k in range(51)]
+    assert min(heights) >= FLOOR_MARGIN_M - 1e-9
+    # ... and only as far as the floor: a little more (two of its 64 samples) would reach it.
+    assert target_pose(prior.twist_world, prior.extent + math.radians(2.0), T)[2, 3] < FLOOR_MARGIN_M
+    # A path that stays above the floor keeps its extent (the generic flap down from a high handle).
+    high = _handle((2.0, 1.0, 0.9))
+    flap_down = [h for h in opening_hypotheses(high) if h.label == "flap down"][0]
+    assert flap_down.extent == pytest.approx(math.radians(60.0) + 0.03 / math.hypot(0.05, 0.30))
+
+
+def test_a_handle_every_pose_of_which_stands_on_its_path_says_so():
+    T = _handle((2.0, 1.0, 0.4))
+    slide_at_robot = [h for h in opening_hypotheses(T, lead_m=0.0) if h.label == "drawer"]
+    config = BasePlacementConfig(distances_m=(0.55,), lateral_m=(0.0,), yaw_offsets_deg=(0.0,))
+    long_pull = [type(slide_at_robot[0])("drawer", JointType.PRISMATIC, slide_at_robot[0].twist_world, 1.0)]
+    with pytest.raises(InputError, match=r"the platform would stand on a predicted path of the handle at every one "
+                                         r"of the 1 poses on the floor tried"):
+        choose_base_pose(T, long_pull, 0.02, config)
+
+
 @pytest.mark.parametrize("height_m", [0.3, 0.9, 1.3])
 def test_the_chosen_base_faces_the_handle_keeps_clear_and_reaches_the_grasp(height_m):
     T = _handle((2.0, 1.0, height_m))

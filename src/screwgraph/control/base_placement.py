@@ -174,6 +174,16 @@ class BasePlacement:
 #: The generic fronts a handle may belong to when there is no prior (and, with less weight, beside one):
 #: the hinge 35 cm to either side of the handle or 30 cm above or below it, in the face; a drawer; a slider.
 _HINGE_OFFSET_SIDE_M, _HINGE_OFFSET_FLAP_M, _FACE_DEPTH_M = 0.35, 0.30, 0.05
+#: A hinge farther than this from the handle (m) is planned only as far as a slide (``target_m`` of travel
+#: along its arc), not to ``target_rad``: no front has so long a lever (doors and flaps 0.2-0.9 m; the
+#: estimator's ``TypeEvidenceConfig.radius_max_m``), and 60 deg of it would sweep more than a metre of
+#: floor. A prior has one when the view's fit puts the hinge far off: campaign seed 16 #8, a top flap's
+#: prior 5 deg from the true axis but 1.28 m from it, whose path left no base pose clear of it.
+LONG_LEVER_M = 1.2
+#: A path is planned only while the handle stays this far above the floor (m): no part opens into it.
+#: Seed 16 #8: a top flap's prior from the view was a hinge 1.1 m below the handle, 0.33 m up, whose
+#: path went 0.3 m into the floor and 0.8 m towards the robot, so that every base pose stood on it.
+FLOOR_MARGIN_M = 0.05
 #: The index of the iiwa's elbow (joint 4) in the joint vector.
 _ELBOW = 3
 
@@ -189,8 +199,9 @@ def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior
     generic paths at 0.25 each outweighed the prior's, and the base stood where 5 of 14 bottom flaps
     left the workspace); without a prior, the generic ones with weight 1 each. Every twist is signed so
     that the handle first moves out of the part. Each path goes to the target (``target_rad``,
-    ``target_m``) plus the controller's lead (``lead_m`` along the path, ``OpeningConfig.max_lead_m``):
-    the set point runs that far ahead of the opening it must reach.
+    ``target_m``; a hinge more than :data:`LONG_LEVER_M` from the handle: ``target_m`` along its arc; never
+    nearer the floor than :data:`FLOOR_MARGIN_M`) plus the controller's lead (``lead_m`` along the path, ``OpeningConfig.max_lead_m``): the set point runs that
+    far ahead of the opening it must reach.
     """
     T = np.asarray(T_world_handle, dtype=float)
     p, n = T[:3, 3], T[:3, 2]
@@ -213,17 +224,32 @@ def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior
     def extent(joint_type: JointType, xi: np.ndarray) -> float:
         if joint_type is JointType.PRISMATIC:
             return target_m + lead_m
-        return target_rad + lead_m / max(hinge_lever_m(xi, p), 0.1)
+        lever = max(hinge_lever_m(xi, p), 0.1)
+        if lever > LONG_LEVER_M:  # no front has so long a lever: as far as a slide would go
+            return min(target_rad, target_m / lever) + lead_m / lever
+        return target_rad + lead_m / lever
 
     hypotheses = []
     if prior_twist_world is not None and prior_type in (JointType.REVOLUTE, JointType.PRISMATIC):
         xi = _outward(np.asarray(prior_twist_world, dtype=float), p, n)
-        hypotheses.append(JointHypothesis(f"prior ({prior_type.value})", prior_type, xi, extent(prior_type, xi), 1.0))
+        hypotheses.append(JointHypothesis(f"prior ({prior_type.value})", prior_type, xi,
+                                          _above_floor(xi, T, extent(prior_type, xi)), 1.0))
     weight = generic_total_weight / len(generic) if hypotheses else 1.0
     for label, joint_type, axis, point in generic:
         xi = _outward(twist_from_joint(joint_type, axis, point), p, n)
-        hypotheses.append(JointHypothesis(label, joint_type, xi, extent(joint_type, xi), weight))
+        hypotheses.append(JointHypothesis(label, joint_type, xi, _above_floor(xi, T, extent(joint_type, xi)), weight))
     return hypotheses
+
+
+def _above_floor(xi: np.ndarray, T_world_handle: np.ndarray, extent: float, samples: int = 64) -> float:
+    """``extent``, cut where the handle's path along ``xi`` would come within :data:`FLOOR_MARGIN_M` of the
+    floor (a handle already that low keeps its extent)."""
+    if T_world_handle[2, 3] <= FLOOR_MARGIN_M:
+        return extent
+    for k in range(1, samples + 1):
+        if target_pose(xi, extent * k / samples, T_world_handle)[2, 3] < FLOOR_MARGIN_M:
+            return extent * max(k - 1, 1) / samples
+    return extent
 
 
 def _outward(xi: np.ndarray, p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -335,7 +361,9 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     wrist = _wrist()
     screen_paths = {h.label: _path(h, T_world_handle, config.screen_samples) for h in hypotheses}
     all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
-    candidates = [T for T in _candidates(T_world_handle, heights, config, facing_hint)
+    candidates = _candidates(T_world_handle, heights, config, facing_hint)
+    n_candidates = len(candidates)
+    candidates = [T for T in candidates
                   if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
     n_platform_clear = len(candidates)
     if obstacles_world is not None and len(obstacles_world):
@@ -385,9 +413,12 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         if enough:
             break  # ... and no other pose can do better on weight
     if best is None:
-        raise InputError(f"no base pose reaches the grasp at ({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) "
-                         f"m with its pre-grasp ({len(candidates)} poses on the floor screened, {checked} checked "
-                         "by IK)")
+        where = f"({', '.join(f'{v:.2f}' for v in T_world_handle[:3, 3])}) m"
+        if not n_platform_clear:
+            raise InputError(f"no base pose reaches the grasp at {where}: the platform would stand on a predicted "
+                             f"path of the handle at every one of the {n_candidates} poses on the floor tried")
+        raise InputError(f"no base pose reaches the grasp at {where} with its pre-grasp ({len(candidates)} poses on "
+                         f"the floor screened, {checked} checked by IK)")
     _, T_world_base, inside, outside, margin, standoff, chosen_tilt = best
     return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside, joint_margin=float(margin),
                          n_candidates=len(candidates), n_ik_candidates=checked, cpu_s=time.process_time() - cpu0,
