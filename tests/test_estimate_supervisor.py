@@ -62,7 +62,8 @@ def test_an_estimate_that_misses_the_path_is_re_solved_and_the_opening_goes_on_o
     arc = _arc(radius_m=0.4, angle_rad=0.8)  # 32 cm of a door's arc: its chord misses it by centimetres
     estimator = _Estimator(arc, JointType.PRISMATIC, 0.99, JointType.REVOLUTE)
     event = EstimateSupervisor(OpeningConfig()).check_before_stop(estimator, SLIDE_X)
-    assert estimator.solves == 1 and event.startswith("re-solve before stopping: the prismatic estimate missed the path by ")
+    assert estimator.solves == 1
+    assert event.startswith("re-solve before stopping: the prismatic estimate missed the path by ")
     same = _Estimator(_line(), JointType.PRISMATIC, 0.5, JointType.PRISMATIC)
     assert EstimateSupervisor(OpeningConfig()).check_before_stop(same, SLIDE_X) is None
     assert same.solves == 1  # re-solved, but nothing changed: stop

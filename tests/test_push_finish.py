@@ -347,7 +347,8 @@ def test_a_carry_back_lets_go_that_much_earlier_on_the_arc():
     # Not back past where the opening started.
     short = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(8.0)), _face_points(), target,
                       carry_back_rad=math.radians(10.0))
-    assert short.contact is None and short.reason == "the estimate says it opened 8 deg: too little to carry it back 10 deg"
+    assert short.contact is None
+    assert short.reason == "the estimate says it opened 8 deg: too little to carry it back 10 deg"
     with pytest.raises(InputError, match="carry_back_rad must be an angle of 0 or more"):
         plan_push(XI_BOTTOM, _grasp0(), _grasp0(), _face_points(), target, carry_back_rad=-0.1)
 

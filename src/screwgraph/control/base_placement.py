@@ -200,8 +200,8 @@ def opening_hypotheses(T_world_handle: np.ndarray, prior_twist_world=None, prior
     left the workspace); without a prior, the generic ones with weight 1 each. Every twist is signed so
     that the handle first moves out of the part. Each path goes to the target (``target_rad``,
     ``target_m``; a hinge more than :data:`LONG_LEVER_M` from the handle: ``target_m`` along its arc; never
-    nearer the floor than :data:`FLOOR_MARGIN_M`) plus the controller's lead (``lead_m`` along the path, ``OpeningConfig.max_lead_m``): the set point runs that
-    far ahead of the opening it must reach.
+    nearer the floor than :data:`FLOOR_MARGIN_M`) plus the controller's lead (``lead_m`` along the path,
+    ``OpeningConfig.max_lead_m``): the set point runs that far ahead of the opening it must reach.
     """
     T = np.asarray(T_world_handle, dtype=float)
     p, n = T[:3, 3], T[:3, 2]

@@ -12,8 +12,8 @@ Why and how: :mod:`screwgraph.control.push_finish`. This step decides whether a 
 estimate of a flap that falls towards the robot, its points seen, the target not reached by the robot's own
 measure, IK reaching every pose of the push before the grasp lets go, where the opening stopped or else after
 carrying the flap back ``PushConfig.carry_backs_deg``) and keeps a record of what happened:
-``{'pushed': bool, 'reason' or 'summary', 'carry_back_deg', 'pushed_deg', 'failure'}``. The trial is then scored as before,
-from the part's opening (the simulator's), over both the grasp's and the push's motion.
+``{'pushed': bool, 'reason' or 'summary', 'carry_back_deg', 'pushed_deg', 'failure'}``. The trial is then
+scored as before, from the part's opening (the simulator's), over both the grasp's and the push's motion.
 """
 
 from __future__ import annotations
