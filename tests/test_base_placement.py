@@ -103,6 +103,29 @@ def test_a_handle_every_pose_of_which_stands_on_its_path_says_so():
         choose_base_pose(T, long_pull, 0.02, config)
 
 
+def test_a_path_crossing_every_pose_is_left_out_and_counted_outside():
+    """Seeds 11 #196 and 16 #262: a drawer's prior from the view was a hinge about 1 m off, whose path swung the
+    handle down through the floor in front of it, over every pose the platform could take. The robot stands
+    for the other paths instead of giving up before the grasp."""
+    T = _handle((2.0, 1.0, 0.78))
+    far_hinge = twist_from_joint(JointType.REVOLUTE, [0, 1, 0], [2.05, 1.0, 0.78 - 1.0])
+    hypotheses = opening_hypotheses(T, far_hinge, JointType.REVOLUTE)
+    config = BasePlacementConfig(distances_m=(0.55, 0.75, 0.95), lateral_m=(-0.15, 0.15), yaw_offsets_deg=(0.0,))
+    placement = choose_base_pose(T, hypotheses, MOBILE_BASE.lift_heights_m, config)
+    assert placement.crossing == ("prior (revolute)",)
+    assert "prior (revolute)" in placement.outside and "prior (revolute)" not in placement.inside
+    assert "placed without prior (revolute), whose path crossed every pose the platform could take" in \
+        placement.summary()
+    # The platform keeps clear of every other path.
+    from screwgraph.control.base_placement import _path, _platform_clear
+
+    for h in hypotheses[1:]:
+        points = np.array([X[:3, 3] for X in _path(h, T, config.screen_samples)] + [T[:3, 3]])
+        assert _platform_clear(placement.T_world_base, points, T[:3, 3], T[:3, 2], config), h.label
+    # A pose clear of every path leaves nothing out.
+    assert choose_base_pose(T, hypotheses[1:], MOBILE_BASE.lift_heights_m, config).crossing == ()
+
+
 @pytest.mark.parametrize("height_m", [0.3, 0.9, 1.3])
 def test_the_chosen_base_faces_the_handle_keeps_clear_and_reaches_the_grasp(height_m):
     T = _handle((2.0, 1.0, height_m))

@@ -149,6 +149,9 @@ class BasePlacement:
     grasp_tilt: GraspTilt | None = None  # the grasp turned against a flap's opening, or None: straight
     seen_points: int = 0  # the view's obstacle and part points the arm was kept clear of
     dropped_by_view: int = 0  # candidates dropped because the arm would arrive inside what was seen
+    #: The hypotheses (also in ``outside``) whose paths crossed every pose the platform could take, so that
+    #: the pose was chosen without them.
+    crossing: tuple[str, ...] = ()
 
     @property
     def position_world_m(self) -> tuple[float, float, float]:
@@ -168,6 +171,8 @@ class BasePlacement:
                 f"checked by IK, {self.cpu_s:.1f} s)"
                 + ("" if not self.seen_points else f"; clear of {self.seen_points} points seen "
                    f"({self.dropped_by_view} poses dropped on arrival)")
+                + ("" if not self.crossing else f"; placed without {', '.join(self.crossing)}, whose path "
+                   f"crossed every pose the platform could take")
                 + ("" if self.grasp_tilt is None else f"; {self.grasp_tilt.summary()}"))
 
 
@@ -351,7 +356,9 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
     ``obstacles_world`` (n, 3): what the camera saw besides the part (e.g.
     :func:`~screwgraph.perception.seen_scene.seen_scene`); the arm keeps ``obstacle_clearance_m`` from
     them. ``part_world`` (m, 3): the part's face, which each path moves; the links keep
-    ``part_clearance_m`` from it (:class:`SceneClearance`).
+    ``part_clearance_m`` from it (:class:`SceneClearance`). The platform keeps ``clearance_m`` from every
+    path; when no pose does, the paths that cross every pose are left out and counted outside
+    (:attr:`BasePlacement.crossing`).
     """
     cpu0 = time.process_time()
     T_world_handle = np.asarray(T_world_handle, dtype=float)
@@ -360,11 +367,29 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         raise InputError(f"the base heights must be finite and at least 0 m, got {base_height_m!r}")
     wrist = _wrist()
     screen_paths = {h.label: _path(h, T_world_handle, config.screen_samples) for h in hypotheses}
-    all_points = np.array([T[:3, 3] for path in screen_paths.values() for T in path] + [T_world_handle[:3, 3]])
     candidates = _candidates(T_world_handle, heights, config, facing_hint)
     n_candidates = len(candidates)
-    candidates = [T for T in candidates
-                  if _platform_clear(T, all_points, T_world_handle[:3, 3], T_world_handle[:3, 2], config)]
+    clear_of = {h.label: np.array([_platform_clear(T, np.array([X[:3, 3] for X in screen_paths[h.label]]
+                                                               + [T_world_handle[:3, 3]]),
+                                                   T_world_handle[:3, 3], T_world_handle[:3, 2], config)
+                                   for T in candidates], dtype=bool) for h in hypotheses}
+    keep = np.logical_and.reduce([clear_of[h.label] for h in hypotheses]) if hypotheses else np.ones(n_candidates, bool)
+    crossing: tuple[str, ...] = ()
+    if not keep.any():
+        # A path that crosses every pose the platform could take (a far-off hinge from the view swinging the
+        # handle down through the floor in front of the part: campaign seeds 11 #196 and 16 #262) cannot be
+        # kept clear of; stand for the others and count it outside.
+        crossing = tuple(h.label for h in hypotheses if not clear_of[h.label].any())
+        rest = [h for h in hypotheses if h.label not in crossing]
+        if crossing and rest:
+            keep = np.logical_and.reduce([clear_of[h.label] for h in rest])
+            if keep.any():
+                hypotheses = rest
+            else:
+                crossing = ()
+        else:
+            crossing = ()
+    candidates = [T for T, k in zip(candidates, keep) if k]
     n_platform_clear = len(candidates)
     if obstacles_world is not None and len(obstacles_world):
         # The cheap part of the scene check first: the arm must arrive (at home) clear of what was seen.
@@ -420,7 +445,8 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         raise InputError(f"no base pose reaches the grasp at {where} with its pre-grasp ({len(candidates)} poses on "
                          f"the floor screened, {checked} checked by IK)")
     _, T_world_base, inside, outside, margin, standoff, chosen_tilt = best
-    return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside, joint_margin=float(margin),
+    return BasePlacement(T_world_base=T_world_base, inside=inside, outside=outside + crossing,
+                         joint_margin=float(margin), crossing=crossing,
                          n_candidates=len(candidates), n_ik_candidates=checked, cpu_s=time.process_time() - cpu0,
                          standoff_m=float(standoff), grasp_tilt=chosen_tilt, seen_points=seen_points,
                          dropped_by_view=n_platform_clear - len(candidates))

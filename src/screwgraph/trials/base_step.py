@@ -92,7 +92,8 @@ def choose_stance(desc, T_world_handle: np.ndarray, guess, config, bar=None, see
                   inside=list(placement.inside), outside=list(placement.outside),
                   joint_margin=float(placement.joint_margin), cpu_s=float(placement.cpu_s),
                   n_candidates=int(placement.n_candidates), seen_points=int(placement.seen_points),
-                  dropped_by_view=int(placement.dropped_by_view), failure=None, summary=placement.summary(),
+                  dropped_by_view=int(placement.dropped_by_view), crossing=list(placement.crossing),
+                  failure=None, summary=placement.summary(),
                   grasp_tilt_deg=0.0 if placement.grasp_tilt is None else float(np.degrees(placement.grasp_tilt.angle_rad)),
                   grasp_tilt_about=None if placement.grasp_tilt is None else placement.grasp_tilt.about,
                   open_width_m=None if placement.grasp_tilt is None else float(placement.grasp_tilt.open_width_m))
