@@ -591,6 +591,7 @@ def _stalled_controller(tracking_error_m: float):
                                  tracking_error_m=tracking_error_m, stiffened_for_stall=False,
                                  xi_world=np.array([0.0, 0.0, 1.0, 0.0, -0.5, 0.0]),
                                  _base_stiffness=np.asarray(OpeningConfig().opening_stiffness_nm_rad))
+    controller._end_unreachable = lambda t: setattr(controller, "_outcome", "unreachable")
     stall.best_m = 0.12
     return controller, turned
 

@@ -24,6 +24,10 @@ class _Estimator:
     def estimate(self, covariance=True):
         return self._estimate
 
+    @property
+    def n_measurements(self):
+        return len(self.positions)
+
     def trajectory(self):
         return SimpleNamespace(positions_world=self.positions)
 
@@ -77,6 +81,24 @@ def test_the_check_before_stopping_runs_once_and_not_when_closing_or_switched_of
     for config in (OpeningConfig(resolve_on_mismatch=False), OpeningConfig(close_after_opening=True)):
         estimator = _Estimator(_line(), JointType.PRISMATIC, 0.5, JointType.REVOLUTE)
         assert EstimateSupervisor(config).check_before_stop(estimator, SLIDE_X) is None and estimator.solves == 0
+
+
+def test_an_opening_that_ends_at_the_workspace_edge_is_re_solved_once_and_says_when_the_type_changed():
+    """Seed 16 #254: the online estimate said prismatic at probability 1 where a batch solve said revolute."""
+    estimator = _Estimator(_arc(), JointType.PRISMATIC, 1.0, JointType.REVOLUTE)
+    supervisor = EstimateSupervisor(OpeningConfig())
+    assert supervisor.resolve_at_workspace_edge(estimator) == \
+        "re-solve at the workspace's edge: the prismatic estimate is revolute now"
+    assert supervisor.resolve_at_workspace_edge(estimator) is None and estimator.solves == 1
+    # The same type after the re-solve: re-solved (what comes next plans with it), nothing to say.
+    same = _Estimator(_arc(), JointType.REVOLUTE, 1.0, JointType.REVOLUTE)
+    assert EstimateSupervisor(OpeningConfig()).resolve_at_workspace_edge(same) is None and same.solves == 1
+    # Too few measurements to solve, or the supervisor switched off: nothing is solved.
+    few = _Estimator(_arc(n=2), JointType.PRISMATIC, 1.0, JointType.REVOLUTE)
+    off = _Estimator(_arc(), JointType.PRISMATIC, 1.0, JointType.REVOLUTE)
+    assert EstimateSupervisor(OpeningConfig()).resolve_at_workspace_edge(few) is None
+    assert EstimateSupervisor(OpeningConfig(resolve_on_mismatch=False)).resolve_at_workspace_edge(off) is None
+    assert few.solves == 0 and off.solves == 0
 
 
 @pytest.mark.parametrize("value", [-0.1, 1.5, float("nan"), "high"])

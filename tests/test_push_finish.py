@@ -438,3 +438,199 @@ def test_the_push_step_tries_carry_backs_in_turn_when_no_back_off_is_reachable(m
     assert tried == [0] and push is None
     assert record["reason"].endswith("carried back 10 deg: pressing down would not open it (not a bottom flap, "
                                      "or not open far enough)")
+
+
+def _stopped_at(theta_deg, base=(0.0, 0.0, 0.3)):
+    """The arm at ``base`` holding the synthetic flap's handle at ``theta_deg`` (the gripper turned by 70 % of the
+    part, as the pads' friction turns it), and the kinematics."""
+    from screwgraph.control.differential_ik import DifferentialIK
+    from screwgraph.control.opening_config import OpeningConfig
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    kinematics = RobotKinematics(base_pose_world(base, 0.0))
+    theta = math.radians(theta_deg)
+    T_now = _opened(XI_BOTTOM, theta)
+    T_now[:3, :3] = exp_twist_matrix(XI_BOTTOM, 0.7 * theta)[:3, :3] @ _grasp0()[:3, :3]
+    q, ok = DifferentialIK(kinematics, OpeningConfig().ik).solve(HOME_Q_RAD, T_now, max_steps=3000)
+    assert ok
+    return kinematics, q
+
+
+def test_letting_go_alone_releases_backs_off_and_ends_there():
+    from screwgraph.control.push_finish import PushFinish
+
+    kinematics, q = _stopped_at(40.0)
+    plan = plan_push(XI_BOTTOM, _grasp0(), kinematics.T_world_grasp(q), _face_points(), math.radians(60.0))
+    robot = _KinematicRobot(q)
+    let_go = PushFinish(robot, kinematics, plan, q, part="let_go")
+    assert let_go.feasible, let_go.infeasible_reason
+    while not let_go.finished and robot.t < 10.0:
+        let_go.cycle()
+    assert [e for _, e in let_go.events] == ["push: release", "push: back_off", "push: done"]
+    assert robot.gripper == [False] and let_go.failure is None
+    back = kinematics.T_world_grasp(robot.q)
+    assert np.linalg.norm(back[:3, 3] - plan.T_world_grasp_now[:3, 3]) == pytest.approx(PushConfig().back_offs_m[0][0],
+                                                                                         abs=5e-3)
+
+
+def test_the_press_alone_goes_from_home_over_the_edge_and_presses_the_flap_past_the_target():
+    """The second half of a push from another stance: the arm at home with its gripper open, nearer the flap."""
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD, JOINT_LIMITS
+
+    theta, target = math.radians(40.0), math.radians(60.0)
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), _face_points(), target)
+    kinematics = RobotKinematics(base_pose_world((0.2, 0.0, 0.3), 0.0))
+    robot = _KinematicRobot(HOME_Q_RAD)
+    press = PushFinish(robot, kinematics, plan, HOME_Q_RAD, part="press")
+    assert press.feasible, press.infeasible_reason
+    while not press.finished and robot.t < 30.0:
+        press.cycle()
+        assert np.all(robot.q >= JOINT_LIMITS.lower_rad) and np.all(robot.q <= JOINT_LIMITS.upper_rad)
+    assert [e for _, e in press.events] == ["push: over_edge", "push: descend", "push: push", "push: lift", "push: done"]
+    assert robot.gripper == [True]  # closed to press; it never held anything
+    assert plan.theta_now_rad + press.pushed_rad >= target + 0.99 * PushConfig().overshoot_rad
+
+
+def test_the_press_alone_is_refused_where_the_arm_would_hit_what_was_seen():
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics, base_pose_world
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(), math.radians(60.0))
+    kinematics = RobotKinematics(base_pose_world((0.2, 0.0, 0.3), 0.0))
+    # A wall of points where the elbow goes (above the arm's base, in front of the flap).
+    y, z = np.meshgrid(np.linspace(-0.6, 0.6, 25), np.linspace(0.3, 1.4, 23))
+    wall = np.column_stack([np.full(y.size, 0.5), y.ravel(), z.ravel()])
+    press = PushFinish(None, kinematics, plan, HOME_Q_RAD, part="press", q_start=HOME_Q_RAD, clear_of=(wall, np.zeros((0, 3)), 0.02))
+    assert not press.feasible
+    assert "the arm would hit what was seen" in press.infeasible_reason
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"part": "half"}, "part must be one of all, let_go, press"),
+    ({"robot": None}, "without a robot, give q_start"),
+])
+def test_bad_push_parts_are_refused(kwargs, match):
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.robot_kinematics import RobotKinematics
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(), math.radians(60.0))
+    args = {"robot": _KinematicRobot(HOME_Q_RAD), **kwargs}
+    with pytest.raises(InputError, match=match):
+        PushFinish(args.pop("robot"), RobotKinematics(), plan, HOME_Q_RAD, **args)
+    carried = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(),
+                        math.radians(60.0), carry_back_rad=math.radians(10.0))
+    with pytest.raises(InputError, match="a press alone cannot carry the flap back"):
+        PushFinish(_KinematicRobot(HOME_Q_RAD), RobotKinematics(), carried, HOME_Q_RAD, part="press")
+
+
+def test_a_push_stance_is_chosen_clear_of_the_open_flap_from_which_the_press_is_reachable():
+    """Seed 16 #9 and #273: no push was reachable from the stance that suited the pull."""
+    from screwgraph.control.base_placement import BasePlacementConfig, _platform_clear
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.control.push_stance import choose_push_stance, flap_points
+    from screwgraph.control.robot_kinematics import RobotKinematics
+    from screwgraph.robots.iiwa14 import HOME_Q_RAD
+
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(), math.radians(60.0))
+    stance = choose_push_stance(plan, _grasp0(), (0.02, 0.3), _face_points())
+    assert stance.T_world_base is not None, stance.reason
+    assert stance.n_checked >= 1 and stance.tilt_deg in PushConfig().tilts_deg
+    x, y, _ = stance.position_world_m
+    assert x < 1.0 - 0.3  # in front of the part
+    swept = flap_points(plan, _face_points(), np.linspace(plan.theta_now_rad, plan.theta_now_rad + plan.push_rad, 4))
+    assert _platform_clear(stance.T_world_base, swept, HANDLE, -_grasp0()[:3, 2], BasePlacementConfig())  # out of the face
+    press = PushFinish(None, RobotKinematics(stance.T_world_base), plan, HOME_Q_RAD, part="press", q_start=HOME_Q_RAD)
+    assert press.feasible, press.infeasible_reason
+    # Nothing seen of the part: no stance, and why.
+    assert choose_push_stance(plan, _grasp0(), (0.3,), np.zeros((0, 3))).reason == "the part's points were not seen"
+
+
+def test_the_flap_s_points_turn_along_the_estimated_arc():
+    from screwgraph.control.push_stance import flap_points
+
+    plan = plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, math.radians(40.0)), _face_points(), math.radians(60.0))
+    top = np.array([[1.0, 0.0, 0.5]])  # the free edge, closed: 0.4 m above the hinge
+    turned = flap_points(plan, top, [0.0, math.radians(90.0)])
+    assert turned == pytest.approx(np.array([[1.0, 0.0, 0.5], [0.6, 0.0, 0.1]]), abs=1e-9)
+    assert len(flap_points(plan, _face_points(), [0.0], max_points=50)) == 50
+
+
+_CAMERA = np.array([-0.5, 0.0, 0.45])  # level with the gap between the flap and the front above
+
+
+def _frame_of(points_world, extra_world=None):
+    """A camera 1.5 m in front of the synthetic face (x = 1), level with z = 0.45, looking along +x, whose depth image holds
+    ``points_world`` (and ``extra_world``), each splatted on a 3 x 3 patch, the nearest winning."""
+    from screwgraph.robot_interface import RGBDFrame
+
+    K = np.array([[400.0, 0.0, 160.0], [0.0, 400.0, 120.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])  # x right, y down, z along +x
+    T[:3, 3] = _CAMERA
+    depth = np.zeros((240, 320), dtype=np.float32)
+    pts = np.vstack([points_world, np.zeros((0, 3)) if extra_world is None else extra_world])
+    cam = (pts - T[:3, 3]) @ T[:3, :3]
+    for (x, y, z) in cam:
+        u, v = int(round(K[0, 0] * x / z + K[0, 2])), int(round(K[1, 1] * y / z + K[1, 2]))
+        if not (0 <= u < 320 and 0 <= v < 240):
+            continue
+        patch = depth[max(v - 1, 0):v + 2, max(u - 1, 0):u + 2]
+        patch[(patch == 0) | (patch > z)] = z
+    return RGBDFrame(rgb=np.zeros((240, 320, 3), np.uint8), depth_m=depth, K=K, T_world_cam=T)
+
+
+def test_a_new_view_tells_the_points_that_stayed_from_those_seen_past_and_those_hidden():
+    from screwgraph.perception.moved_part import HIDDEN, IN_PLACE, SEEN_PAST, view_change
+
+    points = np.array([[1.0, 0.0, 0.3], [1.0, 0.1, 0.4], [1.0, -0.1, 0.2]])
+    wall_behind = _CAMERA + 1.2 * (points[1:2] - _CAMERA)  # the second point has gone: the view sees past it
+    arm_in_front = _CAMERA + 0.8 * (points[2:3] - _CAMERA)  # the third is behind something nearer now
+    frame = _frame_of(points[:1], np.vstack([wall_behind, arm_in_front]))
+    assert view_change(points, frame).tolist() == [IN_PLACE, SEEN_PAST, HIDDEN]
+    out_of_view = np.array([[1.0, 5.0, 0.3]])
+    assert view_change(out_of_view, frame).tolist() == [HIDDEN]
+    with pytest.raises(InputError, match=r"points_world must be \(n, 3\)"):
+        view_change(np.zeros((3, 2)), frame)
+    with pytest.raises(InputError, match="tolerance_m must be a positive number of metres"):
+        view_change(points, frame, tolerance_m=0.0)
+
+
+def test_looking_again_cuts_a_mask_that_ran_over_the_front_above_to_the_flap_that_moved():
+    """Seed 16 #9 and #273: the click's mask went on over the coplanar front above the flap."""
+    from types import SimpleNamespace
+
+    from screwgraph.screw import JointType
+    from screwgraph.trials.push_step import part_seen_moving
+
+    flap = _face_points(top_z=0.45)  # the flap, 0.35 m tall (its hinge at z = 0.1)
+    above = _face_points(top_z=0.8, bottom_z=0.46)  # the front above it, which stayed
+    theta = math.radians(40.0)
+    moved_flap = flap @ exp_twist_matrix(XI_BOTTOM, theta)[:3, :3].T + exp_twist_matrix(XI_BOTTOM, theta)[:3, 3]
+    behind = _CAMERA + 1.3 * (flap - _CAMERA)  # where the flap was, the view now sees into the cabinet
+    frame = _frame_of(above, np.vstack([behind, moved_flap]))
+    estimate = SimpleNamespace(joint_type=JointType.REVOLUTE, twist_world=XI_BOTTOM)
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Seen:
+        part_world: np.ndarray
+        obstacles_world: np.ndarray
+
+    seen = Seen(np.vstack([flap, above]), np.zeros((0, 3)))
+    cut, record = part_seen_moving(seen, frame, estimate, _grasp0(), _opened(XI_BOTTOM, theta))
+    assert record["used"] and record["points_before"] == len(flap) + len(above)
+    assert cut.part_world[:, 2].max() <= 0.45 + 1e-9  # only the flap ...
+    assert record["points_moved"] >= 0.5 * len(flap)  # ... half of it or more (the rest hidden by itself, turned nearer)
+    assert len(cut.obstacles_world) == len(flap) + len(above) - record["points_moved"]  # the rest: obstacles
+    # Its free edge is the flap's again: 0.35 m from the hinge, not the front above's 0.7.
+    assert plan_push(XI_BOTTOM, _grasp0(), _opened(XI_BOTTOM, theta), cut.part_world, math.radians(60.0)).edge == \
+        pytest.approx(HINGE_POINT + 0.35 * np.array([-math.sin(theta), 0.0, math.cos(theta)]), abs=0.02)
+    # Opened too little to tell: the view is left as it was.
+    small = math.radians(10.0)
+    same, record = part_seen_moving(seen, frame, estimate, _grasp0(), _opened(XI_BOTTOM, small))
+    assert same is seen and not record["used"]

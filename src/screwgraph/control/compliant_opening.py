@@ -214,7 +214,7 @@ class CompliantOpening:
         elif self._tracking_bad_since is None:
             self._tracking_bad_since = t
         elif t - self._tracking_bad_since > self.config.tracking_timeout_s:
-            self._outcome = "unreachable"
+            self._end_unreachable(t)
 
     def _check_stall(self, t: float, T_world_grasp: np.ndarray, lead: float) -> None:
         """Act on the stall watch's verdict (see :mod:`screwgraph.control.stall_watch`)."""
@@ -233,7 +233,7 @@ class CompliantOpening:
             # workspace (a straight elbow or a joint at its limit): measured on campaign flaps, 1-2 cm.
             self.events.append((t, f"stalled with the arm {100 * self.tracking_error_m:.1f} cm short of its set "
                                    "point: the path leaves the workspace"))
-            self._outcome = "unreachable"
+            self._end_unreachable(t)
         elif verdict == "end_stop" and c.stiffen_before_end_stop and not self.stiffened_for_stall \
                 and self._schedule.direction == 1 and twist_joint_type(self.xi_world) is JointType.REVOLUTE \
                 and self.theta_measured < STIFFEN_BELOW_FRACTION * c.open_limit_rad:
@@ -247,6 +247,14 @@ class CompliantOpening:
             self._schedule.turn_back()
         elif verdict == "closed":
             self._schedule.direction = 0
+
+    def _end_unreachable(self, t: float) -> None:
+        """End ``unreachable``, with the estimate re-solved in batch for what comes next (the supervisor's)."""
+        self._outcome = "unreachable"
+        with self.estimator_cpu:
+            event = self.supervisor.resolve_at_workspace_edge(self.estimator)
+        if event is not None:
+            self.events.append((t, event))
 
     def _type_changes_on_resolve(self, t: float) -> bool:
         """Whether the supervisor's check before stopping re-solved to another joint type (then open on)."""

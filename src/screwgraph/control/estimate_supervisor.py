@@ -5,7 +5,8 @@ from the path the current estimate predicts is computed; above ``mismatch_rms_m`
 row, the estimate no longer explains the motion, and the supervisor asks the estimator for a batch
 re-solve (``solve_batch``), at most each time the number of measurements has grown by half and not
 beyond ``max_forced_resolve_measurements``. See ``OpeningConfig.resolve_on_mismatch`` for why.
-Once more when the opening ends (:meth:`EstimateSupervisor.check_before_stop`).
+Once more when the opening ends (:meth:`EstimateSupervisor.check_before_stop`), and once when it ends
+short at the workspace's edge (:meth:`EstimateSupervisor.resolve_at_workspace_edge`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class EstimateSupervisor:
         self.forced_resolves = 0
         self._n_checked, self._n_resolved, self._mismatches = 0, 0, 0
         self._checked_stop = False
+        self._checked_unreachable = False
 
     def check(self, estimator: OnlineArticulationEstimator) -> str | None:
         c = self.config
@@ -85,3 +87,23 @@ class EstimateSupervisor:
             f"had a probability of only {sure:.2f}"
         return (f"re-solve before stopping: the {before.joint_type.value} estimate {why}; "
                 f"{after.joint_type.value} now, opening on")
+
+    def resolve_at_workspace_edge(self, estimator: OnlineArticulationEstimator) -> str | None:
+        """When the opening ends ``unreachable``, re-solve once in batch, so that what comes next (a second
+        stance, a push: :mod:`screwgraph.trials.restand_step`) plans with a solve of every measurement rather
+        than iSAM2's state; returns an event text when the joint type changed.
+
+        Campaign seed 16 #254: a top flap whose handle was 12 cm from its hinge went 38 deg open, back to
+        17 deg while probing, and stalled at the arm's reach; the online estimate then said prismatic at
+        probability 1, a batch solve of the same 142 measurements revolute at 1 (the true axis within 1 deg),
+        and the second stance, planned for the slide, stayed where it stood.
+        """
+        if self._checked_unreachable or not self.config.resolve_on_mismatch or estimator.n_measurements < 3:
+            return None
+        self._checked_unreachable = True
+        before = estimator.estimate(covariance=False)
+        after = estimator.solve_batch()
+        if before is None or after.joint_type is before.joint_type:
+            return None
+        return (f"re-solve at the workspace's edge: the {before.joint_type.value} estimate is "
+                f"{after.joint_type.value} now")

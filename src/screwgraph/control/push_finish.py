@@ -59,9 +59,16 @@ from screwgraph.errors import InputError
 from screwgraph.robots.iiwa14 import PAD_HALF_SIZE_M
 from screwgraph.screw import normalize_twist
 
-__all__ = ["PHASES", "PushConfig", "PushFinish", "PushPlan", "plan_push", "pressing_rotation"]
+__all__ = ["PARTS", "PHASES", "PushConfig", "PushFinish", "PushPlan", "plan_push", "pressing_rotation"]
 
 PHASES = ("carry_back", "release", "back_off", "round_edge", "over_edge", "descend", "push", "lift", "done", "failed")
+
+#: What a :class:`PushFinish` does (``part``): the whole push from the grasp (``"all"``); only letting go
+#: (``"let_go"``: carry back if planned, release and back off, then ``done``), before the platform moves
+#: elsewhere for the press; or only the press from where the arm is, its gripper open (``"press"``:
+#: ``over_edge`` straight from there, ``descend``, ``push``, ``lift``), at a stance chosen for it
+#: (:func:`~screwgraph.control.push_stance.choose_push_stance`).
+PARTS = ("all", "let_go", "press")
 
 #: The phases that move in joint space to the configuration the check solved for: going over the free edge
 #: turns the gripper from the grasp's orientation to the press's (100-150 deg), which a straight TCP line
@@ -95,6 +102,12 @@ class PushConfig:
     free edge). The pads' tips clear the bar from 4 cm back; sliding along a bar that runs towards the free
     edge (a vertical bar on a flap) also lifts the gripper off the floor, and 5 cm stays short of the leg of
     a bar 15 cm or longer (the pads are 2.2 cm wide)"""
+    press_lag_rad: float = math.radians(8.0)
+    """a press from another stance (:func:`~screwgraph.trials.push_step.plan_push_elsewhere`) places its contact
+    on the flap this much less open than estimated (``plan_push``'s ``contact_lag_rad``): the estimate overshoots
+    the opening (by 0.7-7.5 deg on campaign seed 10's flaps), and a contact on a flap turned too far lies in
+    front of the true one: seed 16 #273's press, its flap 0.64 m tall and its estimate 4 deg over, went down
+    1 cm in front of the free edge and pushed nothing"""
     carry_backs_deg: tuple[float, ...] = (10.0, 20.0)
     """how far the grasp may carry the flap back along the estimated arc before letting go, tried in turn when
     no back-off is reachable where the opening stopped (:func:`~screwgraph.trials.push_step.plan_flap_push`)"""
@@ -115,6 +128,10 @@ class PushConfig:
     move_speed_m_s: float = 0.12
     move_speed_rad_s: float = 0.8
     max_lead_rad: float = math.radians(8.0)
+    contact_reach_m: float = 0.025
+    """the push's set point stays at its first pose (the contact, pressed) until the tips, coming down from
+    ``descend``, are this near it: advancing at once, they cut the corner from 10 cm above and, on a flap less
+    open than the contact was placed, passed over its free edge and down its outer side (seed 16 #273)"""
     stall_time_s: float = 3.0
     stall_progress_rad: float = math.radians(1.0)
 
@@ -154,14 +171,20 @@ class PushPlan:
     normal: np.ndarray | None = None  # unit, the outer face's normal, now
     T_world_grasp_now: np.ndarray | None = None  # where the grasp lets go (after any carry-back)
     carry_back_rad: float = 0.0  # how far the grasp carries the flap back along the estimate before letting go
+    #: The estimated opening at which the contact (and the edge, radial, normal) were placed: ``theta_now_rad``,
+    #: or less by ``contact_lag_rad`` (:func:`plan_push`); ``push_rad`` is counted from there.
+    theta_contact_rad: float = 0.0
 
 
 def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarray, part_points_world,
-              target_rad: float, config: PushConfig = PushConfig(), carry_back_rad: float = 0.0) -> PushPlan:
+              target_rad: float, config: PushConfig = PushConfig(), carry_back_rad: float = 0.0,
+              contact_lag_rad: float = 0.0) -> PushPlan:
     """Where a push finishes the opening, from the estimate and the part's points as the camera saw them
     before the opening (closed; None if not seen); see the module docstring. ``reason`` says why not, or
     what was planned (the estimate is judged first: a flap, not yet at the target). With ``carry_back_rad``,
-    the grasp first carries the flap that far back along the estimated arc and lets go there."""
+    the grasp first carries the flap that far back along the estimated arc and lets go there. With
+    ``contact_lag_rad``, the contact is placed on the flap as it would be that much less open (the press then
+    starts on the inner side of a flap whose opening the estimate overshot; the push counts from there)."""
     xi = np.asarray(xi_world, dtype=float)
     if xi.shape != (6,) or not np.all(np.isfinite(xi)):
         raise InputError(f"xi_world must be 6 finite numbers, got {xi_world!r}")
@@ -169,6 +192,8 @@ def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarra
         raise InputError(f"target_rad must be a positive angle, got {target_rad!r}")
     if not (math.isfinite(carry_back_rad) and carry_back_rad >= 0.0):
         raise InputError(f"carry_back_rad must be an angle of 0 or more, got {carry_back_rad!r}")
+    if not (math.isfinite(contact_lag_rad) and contact_lag_rad >= 0.0):
+        raise InputError(f"contact_lag_rad must be an angle of 0 or more, got {contact_lag_rad!r}")
     if np.linalg.norm(xi[:3]) < 1e-6:
         return PushPlan("the estimate is not a hinge")
     xi, _ = normalize_twist(xi)
@@ -227,18 +252,23 @@ def plan_push(xi_world, T_world_grasp0: np.ndarray, T_world_grasp_now: np.ndarra
     contact0 = base + (r_edge - config.edge_inset_m) * radial0 + (face - config.panel_thickness_m) * normal0
     T = exp_twist_matrix(xi, theta)
     R = T[:3, :3]
-    contact, edge = R @ contact0 + T[:3, 3], R @ edge0 + T[:3, 3]
-    radial, normal = R @ radial0, R @ normal0
-    tangent = np.cross(w, contact - q)  # the contact's velocity per radian: its distance from the hinge long
+    tangent = np.cross(w, R @ contact0 + T[:3, 3] - q)  # the contact's velocity per radian: its distance from the hinge long
     down = -float(tangent[2]) / max(float(np.linalg.norm(tangent)), 1e-9)
     if down < config.min_down_fraction:
         return PushPlan("pressing down would not open it (not a bottom flap, or not open far enough)")
+    theta_contact = max(theta - contact_lag_rad, 0.0)
+    T = exp_twist_matrix(xi, theta_contact)
+    R = T[:3, :3]
+    contact, edge = R @ contact0 + T[:3, 3], R @ edge0 + T[:3, 3]
+    radial, normal = R @ radial0, R @ normal0
     carried = f"carry it back {math.degrees(carry_back_rad):.0f} deg, then " if carry_back_rad > 0.0 else ""
+    lagged = "" if theta_contact == theta else f", pressing from {math.degrees(theta_contact):.0f}"
     return PushPlan(f"{carried}push the flap {math.degrees(push):.0f} deg on from the estimated "
-                    f"{math.degrees(theta):.0f}",
-                    xi_world=xi, theta_now_rad=float(theta), push_rad=float(push), contact=contact, edge=edge,
-                    radial=radial, normal=normal, T_world_grasp_now=np.array(T_world_grasp_now, dtype=float),
-                    carry_back_rad=float(carry_back_rad))
+                    f"{math.degrees(theta):.0f}{lagged}",
+                    xi_world=xi, theta_now_rad=float(theta), push_rad=float(push + theta - theta_contact),
+                    contact=contact, edge=edge, radial=radial, normal=normal,
+                    T_world_grasp_now=np.array(T_world_grasp_now, dtype=float), carry_back_rad=float(carry_back_rad),
+                    theta_contact_rad=float(theta_contact))
 
 
 def pressing_rotation(axis_world: np.ndarray, away_world: np.ndarray, tilt_rad: float) -> np.ndarray:
@@ -257,12 +287,19 @@ class PushFinish:
     """Let go, go round the free edge and press the flap on along the estimated arc: see the module docstring.
 
     Args:
-        robot: the arm, holding the handle.
+        robot: the arm, holding the handle (with ``part="press"``: its gripper open, anywhere); None for a
+            check of :attr:`feasible` alone from ``q_start``.
         kinematics: its forward kinematics.
         plan: from :func:`plan_push`, with a contact.
-        q_cmd: the last set point of the opening.
+        q_cmd: the last set point of the opening (of the arm, for ``part="press"``).
         opening: the opening's settings (rate, stiffness, IK, tracking limits, gripper time).
         config: the push's settings.
+        part: which of the push's phases to run (:data:`PARTS`).
+        q_start: where the check starts (default: the robot's measured joints).
+        clear_of: with ``part="press"``, ``(obstacles (n, 3), part (m, 3), clearance_m)``: at every IK solution
+            the arm keeps that far from the obstacles (what the camera saw besides the part: the gripper
+            too) and its links from the part's points (the open flap), and the whole arm from both on the way
+            from ``q_start`` to ``over_edge`` (checked at 4 points of the joint motion).
 
     :attr:`feasible` says whether IK reached every pose of the push for one of the back-offs
     (``back_off_m``) and the gripper's tilts from pointing down (``tilts_deg``), tried in that order
@@ -270,13 +307,22 @@ class PushFinish:
     """
 
     def __init__(self, robot, kinematics: RobotKinematics, plan: PushPlan, q_cmd: np.ndarray,
-                 opening: OpeningConfig = OpeningConfig(), config: PushConfig = PushConfig()):
+                 opening: OpeningConfig = OpeningConfig(), config: PushConfig = PushConfig(), part: str = "all",
+                 q_start: np.ndarray | None = None, clear_of: tuple[np.ndarray, float] | None = None):
         if plan.contact is None:
             raise InputError(f"nothing to push: {plan.reason}")
+        if part not in PARTS:
+            raise InputError(f"part must be one of {', '.join(PARTS)}, got {part!r}")
+        if part == "press" and plan.carry_back_rad > 0.0:
+            raise InputError("a press alone cannot carry the flap back: let go first (part='let_go')")
+        if robot is None and q_start is None:
+            raise InputError("without a robot, give q_start: where the check starts")
         self.robot, self.kinematics, self.plan, self.opening, self.config = robot, kinematics, plan, opening, config
+        self.part, self._clear_of = part, clear_of
         self.ik = DifferentialIK(kinematics, opening.ik)
         self.q_cmd = np.asarray(q_cmd, dtype=float)
-        self.phase, self.failure = ("carry_back" if plan.carry_back_rad > 0.0 else "release"), None
+        self.phase = "over_edge" if part == "press" else ("carry_back" if plan.carry_back_rad > 0.0 else "release")
+        self.failure, self.failed_in = None, None  # why it failed, and in which phase
         self.events: list[tuple[float, str]] = []
         self.pushed_rad = 0.0
         xi = plan.xi_world
@@ -284,13 +330,14 @@ class PushFinish:
         self._lever_m = max(hinge_lever_m(xi, plan.contact), 0.05)
         away = plan.contact - kinematics.T_world_base[:3, 3]
         # Checked from where the arm is: the set point first comes there (``release``, or ``carry_back``).
-        q_start = np.clip(np.asarray(robot.joint_positions(), dtype=float), opening.ik.lower_rad, opening.ik.upper_rad)
+        q_start = np.asarray(robot.joint_positions() if q_start is None else q_start, dtype=float)
+        q_start = np.clip(q_start, opening.ik.lower_rad, opening.ik.upper_rad)
         #: The grasp where the opening stopped (measured): a carry-back starts there.
         self._T_carry0 = kinematics.T_world_grasp(q_start)
         self.feasible, self.infeasible_reason, self.tilt_deg, self.back_off_m = False, "", None, None
         reasons = []
-        for back_off in config.back_offs_m:
-            for tilt in config.tilts_deg:
+        for back_off in (config.back_offs_m[:1] if part == "press" else config.back_offs_m):
+            for tilt in (config.tilts_deg[:1] if part == "let_go" else config.tilts_deg):
                 self._R_press = pressing_rotation(xi[:3], away, math.radians(tilt))
                 self._waypoints = self._transit(back_off)
                 if self._waypoints is None:
@@ -305,12 +352,13 @@ class PushFinish:
         if not self.feasible:
             self.infeasible_reason = "; ".join(sorted(set(reasons)))
         self._move: CartesianMove | None = None
-        self._phase_t0 = robot.time_s()
+        self._phase_t0 = 0.0 if robot is None else robot.time_s()
         self._bad_since: float | None = None
         self._phi_cmd = 0.0
         self._best = (0.0, self._phase_t0)
         self._let_go_t: float | None = None
         self._pressed: list[bool] = []
+        self._at_contact = False
         self._carry_cmd, self._carried_t = 0.0, self._phase_t0
 
     # --- planning ----------------------------------------------------------------------------------
@@ -324,17 +372,22 @@ class PushFinish:
         back-off along a bar that does not run towards the free edge."""
         p, cl = self.plan, self.config.clearance_m
         up = np.array([0.0, 0.0, 1.0])
+        press = {"over_edge": self._tcp_at(p.edge + 1.2 * cl * p.radial - cl * p.normal),
+                 "descend": self._tcp_at(p.contact + cl * up)}
+        if self.part == "press":
+            return press
         T_back = offset_along_approach(p.T_world_grasp_now, back_off[0])
         if back_off[1] > 0.0:
             bar = p.T_world_grasp_now[:3, 0]
             if abs(bar @ p.radial) < math.cos(math.radians(45.0)):
                 return None
             T_back[:3, 3] += back_off[1] * np.sign(bar @ p.radial) * bar
+        if self.part == "let_go":
+            return {"back_off": T_back}
         return {
             "back_off": T_back,
             "round_edge": _pose(self._halfway_rotation(), p.edge + 0.6 * cl * p.radial + 0.8 * cl * p.normal),
-            "over_edge": self._tcp_at(p.edge + 1.2 * cl * p.radial - cl * p.normal),
-            "descend": self._tcp_at(p.contact + cl * up),
+            **press,
         }
 
     def _halfway_rotation(self) -> np.ndarray:
@@ -361,18 +414,37 @@ class PushFinish:
         ik = DifferentialIK(self.kinematics, self.opening.ik)
         carry = self.plan.carry_back_rad
         targets = [("carry back", self._carry_pose(f * carry)) for f in ((1 / 3, 2 / 3, 1.0) if carry > 0.0 else ())]
-        targets += list(self._waypoints.items()) + [
-            (f"push {math.degrees(f * self.plan.push_rad):.0f} deg", self._push_pose(f * self.plan.push_rad, 0.0))
-            for f in (0.0, 0.25, 0.5, 0.75, 1.0)]
+        targets += list(self._waypoints.items())
+        if self._clear_of is not None and "descend" in self._waypoints:
+            # The way down onto the contact passes what stands out above the flap (seed 16 #9: the handle of
+            # the front above, between the descend pose and the contact, both clear of it).
+            top, bottom = self._waypoints["descend"], self._push_pose(0.0, 0.0)
+            targets += [(f"way down ({100 * f:.0f} %)", _pose(top[:3, :3], (1 - f) * top[:3, 3] + f * bottom[:3, 3]))
+                        for f in (0.25, 0.5, 0.75)]
+        if self.part != "let_go":
+            targets += [(f"push {math.degrees(f * self.plan.push_rad):.0f} deg",
+                         self._push_pose(f * self.plan.push_rad, 0.0)) for f in (0.0, 0.25, 0.5, 0.75, 1.0)]
         self._q_at = {}
+        q0 = q
         for name, T in targets:
             q, ok = ik.solve(q, T, dt_s=self.opening.dt_s, max_steps=400, tolerance_m=5e-3, tolerance_rad=3e-2)
+            label = name.replace('_', ' ')
             if not ok:
-                return False, f"the arm cannot reach the push's {name.replace('_', ' ')} pose"
+                return False, f"the arm cannot reach the push's {label} pose"
             # The IK's floor limit slows a geom coming down to the floor; from an arm already on it, a solve can
             # still end below it (seed 14 #9: backing off 6 cm from a wrist on the floor, 2.3 cm into it).
             if self.kinematics.lowest_point_world_m(q) < 0.0:
-                return False, f"the arm would go through the floor at the push's {name.replace('_', ' ')} pose"
+                return False, f"the arm would go through the floor at the push's {label} pose"
+            if self._clear_of is not None:
+                obstacles, part, clearance = self._clear_of
+                if self.kinematics.points_clearance_m(q, obstacles) < clearance:  # the gripper too
+                    return False, f"the arm would hit what was seen at the push's {label} pose"
+                if self.kinematics.points_clearance_m(q, part, gripper=False) < clearance:
+                    return False, f"the arm would hit the part at the push's {label} pose"
+                if name == "over_edge" and any(
+                        self.kinematics.points_clearance_m(q0 + f * (q - q0), np.concatenate([obstacles, part]))
+                        < clearance for f in (0.2, 0.4, 0.6, 0.8)):
+                    return False, "the arm would hit the part or what was seen on its way over the edge"
             self._q_at[name] = q
         return True, ""
 
@@ -393,7 +465,7 @@ class PushFinish:
         self.events.append((t, f"push: {phase}"))
 
     def _fail(self, why: str, t: float) -> None:
-        self.failure = why
+        self.failure, self.failed_in = why, self.phase
         self.phase = "failed"
         self.events.append((t, f"push failed: {why}"))
 
@@ -442,6 +514,9 @@ class PushFinish:
                 self.robot.set_stiffness(np.asarray(o.approach_stiffness_nm_rad))  # accurate moves round the edge
                 self._start_move("back_off", t)
         elif self.phase in JOINT_PHASES:
+            if self._move is None:  # a press alone starts here, from where the arm is
+                self.robot.set_stiffness(np.asarray(o.approach_stiffness_nm_rad))
+                self._start_move(self.phase, t)
             self.q_cmd = self._move.q(t + o.dt_s)
             self._arrive(q_meas, t)
         elif self.phase in self._waypoints:
@@ -499,6 +574,9 @@ class PushFinish:
         if phase != order[-1]:
             self._start_move(order[order.index(phase) + 1], t)
             return
+        if self.part == "let_go":
+            self._enter("done", t)
+            return
         self.robot.set_gripper(True)  # closed pads press as one
         self.robot.set_stiffness(np.asarray(self.opening.opening_stiffness_nm_rad))  # a soft press
         self._phi_cmd = 0.0
@@ -525,6 +603,15 @@ class PushFinish:
             self._move = CartesianMove(T, T_up, c.move_speed_m_s, c.move_speed_rad_s, t)
             self._enter("lift", t)
             return
+        if not self._at_contact:
+            start = self._push_pose(0.0, c.press_m)
+            near = np.linalg.norm(tips - (start[:3, 3] + TIP_OFFSET_M * start[:3, 2])) <= c.contact_reach_m
+            # Held off it (by a flap less open still) for as long as a stall takes: push on from where the tips are.
+            self._at_contact = bool(near or t - self._phase_t0 > c.stall_time_s)
+            if not self._at_contact:  # still coming down onto the contact: not yet a stall
+                self._best = (max(self._best[0], phi), t)
+                self._track(start, q_meas, t)
+                return
         if phi > self._best[0] + c.stall_progress_rad:
             self._best = (phi, t)
         elif t - self._best[1] > c.stall_time_s:

@@ -178,13 +178,28 @@ def run_trial(config: TrialConfig = TrialConfig(),
         if config.push_flaps and controller.failure == "unreachable" and controller.T_world_grasp0 is not None \
                 and (second_stance is None or "summary" not in second_stance) \
                 and not (scorer.slipped or scorer.grasp_lost):
-            from screwgraph.trials.push_step import finish_record, plan_flap_push
+            from screwgraph.trials.push_step import finish_record, part_seen_moving, plan_flap_push
 
+            look_again = None
+            if seen is not None:  # look again: the part has moved, its neighbours have not
+                seen, look_again = part_seen_moving(
+                    seen, world.camera.capture(), estimator.estimate(covariance=False), controller.T_world_grasp0,
+                    controller.kinematics.T_world_grasp(world.robot.joint_positions()))
             push_record, push = plan_flap_push(estimator.estimate(covariance=False), controller, seen,
                                                config.target_rad)
             if push is not None:
                 _run_motion(push, world, scorer, config, frames, time_limit_s=config.time_limit_s)
-                push_record, push_events = finish_record(push_record, push), push.events
+                push_record, push_events = finish_record(push_record, push), list(push.events)
+                if config.base == "mobile" and push.failed_in in ("back_off", "round_edge", "over_edge", "descend"):
+                    # Let go, but the way over the edge failed: press from another stance instead.
+                    world, push_record, more = _push_from_elsewhere(world, controller, estimator, seen, scorer,
+                                                                    config, frames, push_record, let_go_at=push.plan)
+                    push_events += more
+            elif config.base == "mobile" and push_record.get("out_of_reach"):
+                world, push_record, push_events = _push_from_elsewhere(world, controller, estimator, seen, scorer,
+                                                                       config, frames, push_record)
+            if look_again is not None:
+                push_record["look_again"] = look_again
         sim_time = world.robot.time_s() - t_trial0  # with the network prior's camera step, if any
         estimate = estimator.estimate(covariance=False)
         target, unit = trial_target(world, front, config, None if estimate is None else estimate.joint_type)
@@ -269,6 +284,48 @@ class _Frames:
     def now(self, world: SimWorld) -> None:
         if self.on_frame is not None:
             self.on_frame(world, world.robot.time_s() - self.t0)
+
+
+def _push_from_elsewhere(world: SimWorld, controller: OpeningController, estimator, seen, scorer: TrialScorer,
+                         config: TrialConfig, frames: _Frames, here: dict, let_go_at=None) -> tuple[SimWorld, dict, list]:
+    """No push reachable from where the opening stopped (``here``, its record): let go, move the platform and
+    press the flap on from there (:func:`~screwgraph.trials.push_step.plan_push_elsewhere`). With ``let_go_at``
+    (the :class:`~screwgraph.control.push_finish.PushPlan` of a push from here that let go, then failed on its way
+    over the edge), only move and press (:func:`~screwgraph.trials.push_step.plan_press_elsewhere`). Returns the
+    world (moved or not), the push's record and its events."""
+    from screwgraph.control.push_finish import PushFinish
+    from screwgraph.trials.push_step import finish_record, plan_press_elsewhere, plan_push_elsewhere
+
+    estimate = estimator.estimate(covariance=False)
+    if let_go_at is None:
+        record, elsewhere = plan_push_elsewhere(estimate, controller, seen, config.target_rad, world.desc)
+        here_text = here["reason"]
+    else:
+        record, elsewhere = plan_press_elsewhere(estimate, controller.T_world_grasp0, let_go_at.T_world_grasp_now, seen,
+                                                 config.target_rad, world.desc, config.controller)
+        here_text = here["summary"]
+    if elsewhere is None:
+        return world, {**here, "reason": f"{here_text}; from another stance: {record['reason']}"}, []
+    record["here"] = here_text
+    t_start = world.robot.time_s()
+    events = []
+    if elsewhere.let_go is not None:
+        _run_motion(elsewhere.let_go, world, scorer, config, frames, time_limit_s=config.time_limit_s)
+        events = list(elsewhere.let_go.events)
+        if elsewhere.let_go.failure is not None:
+            return world, finish_record(record, elsewhere.let_go), events
+    world = world.moved_to(elsewhere.moved_desc, keep_parts=True)
+    scorer.rebind(world)
+    frames.now(world)
+    events.append((world.robot.time_s(), f"push: moved the platform to {record['stance']['position_m'][:2]} for the "
+                                         "press"))
+    press = PushFinish(world.robot, RobotKinematics(world.T_world_base), elsewhere.plan,
+                       world.robot.joint_positions(), config.controller, elsewhere.push_config, part="press")
+    if not press.feasible:  # the stance's check passed with the same kinematics: not expected
+        return world, {**record, "pushed": False, "reason": f"at the new stance: {press.infeasible_reason}"}, events
+    left_s = max(config.time_limit_s - (world.robot.time_s() - t_start), 1.0)
+    _run_motion(press, world, scorer, config, frames, time_limit_s=left_s)
+    return world, finish_record(record, press), events + list(press.events)
 
 
 def _run_motion(motion, world: SimWorld, scorer: TrialScorer, config: TrialConfig, frames: _Frames,
