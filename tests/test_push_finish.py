@@ -622,7 +622,7 @@ def test_looking_again_cuts_a_mask_that_ran_over_the_front_above_to_the_flap_tha
         obstacles_world: np.ndarray
 
     seen = Seen(np.vstack([flap, above]), np.zeros((0, 3)))
-    cut, record = part_seen_moving(seen, frame, estimate, _grasp0(), _opened(XI_BOTTOM, theta))
+    cut, record = part_seen_moving(seen, lambda: frame, estimate, _grasp0(), _opened(XI_BOTTOM, theta))
     assert record["used"] and record["points_before"] == len(flap) + len(above)
     assert cut.part_world[:, 2].max() <= 0.45 + 1e-9  # only the flap ...
     assert record["points_moved"] >= 0.5 * len(flap)  # ... half of it or more (the rest hidden by itself, turned nearer)
@@ -632,5 +632,5 @@ def test_looking_again_cuts_a_mask_that_ran_over_the_front_above_to_the_flap_tha
         pytest.approx(HINGE_POINT + 0.35 * np.array([-math.sin(theta), 0.0, math.cos(theta)]), abs=0.02)
     # Opened too little to tell: the view is left as it was.
     small = math.radians(10.0)
-    same, record = part_seen_moving(seen, frame, estimate, _grasp0(), _opened(XI_BOTTOM, small))
+    same, record = part_seen_moving(seen, lambda: frame, estimate, _grasp0(), _opened(XI_BOTTOM, small))
     assert same is seen and not record["used"]

@@ -381,12 +381,9 @@ def choose_base_pose(T_world_handle: np.ndarray, hypotheses: list[JointHypothesi
         # kept clear of; stand for the others and count it outside.
         crossing = tuple(h.label for h in hypotheses if not clear_of[h.label].any())
         rest = [h for h in hypotheses if h.label not in crossing]
-        if crossing and rest:
-            keep = np.logical_and.reduce([clear_of[h.label] for h in rest])
-            if keep.any():
-                hypotheses = rest
-            else:
-                crossing = ()
+        rest_keep = np.logical_and.reduce([clear_of[h.label] for h in rest]) if crossing and rest else keep
+        if rest_keep.any():
+            hypotheses, keep = rest, rest_keep
         else:
             crossing = ()
     candidates = [T for T, k in zip(candidates, keep) if k]

@@ -308,7 +308,8 @@ class PushFinish:
 
     def __init__(self, robot, kinematics: RobotKinematics, plan: PushPlan, q_cmd: np.ndarray,
                  opening: OpeningConfig = OpeningConfig(), config: PushConfig = PushConfig(), part: str = "all",
-                 q_start: np.ndarray | None = None, clear_of: tuple[np.ndarray, float] | None = None):
+                 q_start: np.ndarray | None = None,
+                 clear_of: tuple[np.ndarray, np.ndarray, float] | None = None):
         if plan.contact is None:
             raise InputError(f"nothing to push: {plan.reason}")
         if part not in PARTS:

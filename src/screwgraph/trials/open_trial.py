@@ -180,13 +180,12 @@ def run_trial(config: TrialConfig = TrialConfig(),
                 and not (scorer.slipped or scorer.grasp_lost):
             from screwgraph.trials.push_step import finish_record, part_seen_moving, plan_flap_push
 
-            look_again = None
+            look_again, estimate = None, estimator.estimate(covariance=False)
             if seen is not None:  # look again: the part has moved, its neighbours have not
                 seen, look_again = part_seen_moving(
-                    seen, world.camera.capture(), estimator.estimate(covariance=False), controller.T_world_grasp0,
+                    seen, world.camera.capture, estimate, controller.T_world_grasp0,
                     controller.kinematics.T_world_grasp(world.robot.joint_positions()))
-            push_record, push = plan_flap_push(estimator.estimate(covariance=False), controller, seen,
-                                               config.target_rad)
+            push_record, push = plan_flap_push(estimate, controller, seen, config.target_rad)
             if push is not None:
                 _run_motion(push, world, scorer, config, frames, time_limit_s=config.time_limit_s)
                 push_record, push_events = finish_record(push_record, push), list(push.events)

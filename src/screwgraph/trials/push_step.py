@@ -47,8 +47,8 @@ LOOK_AGAIN_MIN_DEG = 15.0
 LOOK_AGAIN_MIN_POINTS = 30
 
 
-def part_seen_moving(seen, frame, estimate, T_world_grasp0, T_world_grasp_now) -> tuple[object, dict]:
-    """``seen`` with its part cut to the points ``frame`` (captured now) sees past
+def part_seen_moving(seen, capture, estimate, T_world_grasp0, T_world_grasp_now) -> tuple[object, dict]:
+    """``seen`` with its part cut to the points the frame ``capture()`` takes now sees past
     (:func:`~screwgraph.perception.moved_part.view_change`: they have moved), the rest moved to its obstacles,
     and a record ``{'points_before', 'points_moved', 'points_in_place', 'used'}``; ``seen`` itself when too few
     points moved, or the estimate says the part opened too little to tell. The click's mask can run over a
@@ -64,7 +64,7 @@ def part_seen_moving(seen, frame, estimate, T_world_grasp0, T_world_grasp_now) -
     theta = measured_progress(np.asarray(estimate.twist_world, dtype=float), T_world_grasp0, T_world_grasp_now)
     if abs(math.degrees(theta)) < LOOK_AGAIN_MIN_DEG:
         return seen, record
-    change = view_change(points, frame)
+    change = view_change(points, capture())  # captured only when it can tell
     moved = change == SEEN_PAST
     record.update(points_moved=int(moved.sum()), points_in_place=int((change == 0).sum()))
     if moved.sum() < LOOK_AGAIN_MIN_POINTS:
