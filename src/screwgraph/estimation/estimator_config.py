@@ -12,6 +12,7 @@ from screwgraph.estimation.type_evidence import TypeEvidenceConfig
 from screwgraph.noise_profile import MeasurementNoise
 
 TYPE_RULES = ("evidence", "bic", "paper")
+ANGLE_FORMS = ("variables", "eliminated")
 
 
 @dataclass(frozen=True)
@@ -44,10 +45,13 @@ class EstimatorConfig:
     model_sigma_ratio: float = 0.1
     max_iterations: int = 50
     prior_conflict_probability: float | None = 0.999
+    angles: str = "variables"
 
     def __post_init__(self):
         if self.type_rule not in TYPE_RULES:
             raise InputError(f"type_rule must be one of {', '.join(TYPE_RULES)}; got {self.type_rule!r}")
+        if self.angles not in ANGLE_FORMS:
+            raise InputError(f"angles must be one of {', '.join(ANGLE_FORMS)}; got {self.angles!r}")
         p = self.prior_conflict_probability
         if p is not None and not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
             raise InputError(f"prior_conflict_probability must lie strictly between 0 and 1 (or be None); got {p!r}")

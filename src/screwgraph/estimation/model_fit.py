@@ -18,6 +18,7 @@ from screwgraph.errors import EstimationError
 from screwgraph.estimation import articulation_graph as ag
 from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.factors.affordance_factor import TwistPrior, prior_in_reference_frame
+from screwgraph.estimation.factors.projected_articulation_factor import ProjectedArticulation
 from screwgraph.estimation.initial_guess import (
     candidate_twists_world,
     cast_to_model,
@@ -148,6 +149,8 @@ def fit_joint_model(
     starts = list(starts_world) if starts_world is not None else candidate_twists_world(trajectory)
     if prior is not None:
         starts.append(np.asarray(prior.twist_world, dtype=float))
+    if config.angles == "eliminated":
+        return _fit_projected(model, trajectory, config, settings, T_world_ref, affordance, xi_tilde, starts, max_starts)
     data = ag.data_factors(model, settings, trajectory, indices)
     problems = []
     for xi_world in starts:
@@ -169,6 +172,46 @@ def fit_joint_model(
     if result is None:
         raise EstimationError(f"no start of the {model} model converged on {trajectory.source}")
     return _model_fit(model, settings, trajectory, data, graph, result)
+
+
+def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance, xi_tilde, starts, max_starts):
+    """``fit_joint_model`` on the graph whose part poses and angles are eliminated (``projected_articulation_factor``)."""
+    indices = np.arange(len(trajectory))
+    problems = []
+    for xi_world in starts:
+        xi_ref = cast_to_model(xi_world, model, T_world_ref)
+        if xi_ref is None:
+            continue
+        thetas = project_thetas(trajectory, indices, T_world_ref, xi_ref)
+        data = ProjectedArticulation(model, trajectory, settings.noise, settings.robust, settings.model_sigma_ratio,
+                                     thetas - thetas[0])
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(data.factor(ag.KEY_XI, ag.KEY_REF))
+        graph.push_back(ag.model_factors(model, settings, xi_ref if xi_tilde is None else xi_tilde, T_world_ref, affordance))
+        values = gtsam.Values()
+        insert_joint_parameter(values, ag.KEY_XI, model, xi_ref)
+        values.insert(ag.KEY_REF, T_world_ref)
+        problems.append((graph, values, data))
+    if max_starts is not None and len(problems) > max_starts:
+        initial_cost = [graph.error(values) for graph, values, _ in problems]
+        problems = [problems[i] for i in np.argsort(initial_cost)[:max_starts]]
+    best = (None, np.inf, None, None)
+    for graph, values, data in problems:
+        result, error = _solve(graph, values, config.max_iterations)
+        if error < best[1]:
+            best = (result, error, graph, data)
+    result, _, graph, data = best
+    if result is None:
+        raise EstimationError(f"no start of the {model} model converged on {trajectory.source}")
+    thetas = data.angles_at(result, ag.KEY_XI, ag.KEY_REF)
+    data_graph = gtsam.NonlinearFactorGraph()
+    data_graph.add(graph.at(0))
+    dim = ag.data_dimension(settings)
+    n = len(trajectory)
+    return ModelFit(model=model, T_world_ref=result.atPose3(ag.KEY_REF), xi_ref=read_twist(model, result, ag.KEY_XI),
+                    thetas=thetas, data_error=float(data_graph.error(result)),
+                    n_params=ag.MODEL_DOF[model] + (3 if settings.position_only else 6), n_obs=dim * n,
+                    n_local=n - 1, obs_dim=dim, graph=graph, values=result, data=data_graph)
 
 
 def _model_fit(model, settings, trajectory, data, graph, result) -> ModelFit:
