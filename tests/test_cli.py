@@ -67,3 +67,22 @@ def test_hand_guiding_experiment_writes_json_markdown_and_png(tmp_path, capsys, 
 def test_bench_rejects_bad_sizes(capsys):
     assert main(["bench", "estimator", "--sizes", "a,b"]) == 2
     assert "--sizes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sizes,message", [("3,x", "comma-separated"), ("2,10", "at least 3")])
+def test_bench_rejects_bad_batch_sizes(capsys, sizes, message):
+    assert main(["bench", "estimator", "--batch-sizes", sizes]) == 2
+    err = capsys.readouterr().err
+    assert "--batch-sizes" in err and message in err
+
+
+def test_bench_times_both_graph_forms_on_the_same_poses(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "estimator", "--batch-sizes", "3,10", "--repeats", "1", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["batch"]
+    assert [r["poses"] for r in rows] == [3, 10]
+    for row in rows:
+        for form in ("variables", "eliminated"):
+            assert row[form]["cpu_ms"] > 0.0 and row[form]["joint_type"] == "revolute"
+            assert row[form]["similarity_to_truth"] > 0.99
+    assert "| poses |" in capsys.readouterr().out

@@ -94,6 +94,10 @@ def _bench_parser(sub) -> None:
     which = p.add_subparsers(dest="bench", required=True)
     be = which.add_parser("estimator", help="online update latency and batch solve time")
     be.add_argument("--sizes", default="50,200,1000", help="graph sizes (selected measurements)")
+    be.add_argument("--batch-sizes", default="", help="also time batch estimates of this many poses, per graph form "
+                    "(e.g. 3,10,20,100,1000); alone unless --online is given too")
+    be.add_argument("--online", action="store_true", help="with --batch-sizes: run the online latency table too")
+    be.add_argument("--repeats", type=int, default=5, help="batch calls per size and form (median; 1 above 100 poses)")
     be.add_argument("--out", default="results/bench-estimator.json")
     be.add_argument("--seed", type=int, default=0)
     bs = which.add_parser("sim", help="closed-loop simulation speed (real-time factor) on one core")

@@ -33,6 +33,11 @@ TINY_ANGLE = 1e-8
 NEAR_PI_COS = -0.999
 
 
+def norm(x: np.ndarray) -> np.ndarray:
+    """The Euclidean norms along the last axis (``np.linalg.norm(x, axis=-1)``, at a fraction of its overhead)."""
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
+
+
 def skew(w: np.ndarray) -> np.ndarray:
     """``(N, 3) -> (N, 3, 3)``: the matrices ``[w]x``."""
     w = np.asarray(w, dtype=float)
@@ -43,32 +48,67 @@ def skew(w: np.ndarray) -> np.ndarray:
     return out
 
 
-def _coefficients(th: np.ndarray):
-    """``a, b, c, c2, c3, d`` for each angle: Exp, Jacobians, Barfoot's Q and ``Jl^-1`` (module docstring).
+#: Taylor series in ``th^2`` (Horner order) of the coefficients that cancel in closed form.
+_SERIES = {
+    "c": (1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0),
+    "c2": (1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0),
+    "c3": (1.0 / 120.0, -1.0 / 2520.0, 1.0 / 120960.0, -1.0 / 9979200.0),
+    "d": (1.0 / 12.0, 1.0 / 720.0, 1.0 / 30240.0, 1.0 / 1209600.0),
+}
+
+
+def _closed(name: str, t, s, co):
+    if name == "c":
+        return (t - s) / t**3
+    if name == "c2":
+        return (t * t + 2.0 * co - 2.0) / (2.0 * t**4)
+    if name == "c3":
+        return (2.0 * t - 3.0 * s + t * co) / (2.0 * t**5)
+    return 1.0 / (t * t) - (1.0 + co) / (2.0 * t * s)
+
+
+def _coefficients(th: np.ndarray, names: str = "a b c c2 c3 d"):
+    """The coefficients ``names`` (of ``a, b, c, c2, c3, d``) for each angle (module docstring).
 
     ``a`` and ``b`` are computed without cancellation (``b = 2 sin^2(th/2) / th^2``) down to ``TINY_ANGLE``;
     ``c``, ``c2``, ``c3`` and ``d`` subtract nearly equal terms, whose rounding error grows like
     ``1 / th^2`` to ``1 / th^4``, so below ``SMALL_ANGLE`` they come from their series to ``th^6`` (the next
-    terms are below 1e-15 there).
+    terms are below 1e-15 there). A stack whose angles all lie on one side evaluates only that side.
     """
-    tiny = th < TINY_ANGLE
     small = th < SMALL_ANGLE
-    t = np.where(tiny, 1.0, th)
-    ts = np.where(small, 1.0, th)
+    n_small = int(np.count_nonzero(small))
+    mixed = 0 < n_small < small.size
     t2 = th * th
-    t4 = t2 * t2
-    t6 = t4 * t2
-    a = np.where(tiny, 1.0 - t2 / 6.0, np.sin(t) / t)
-    b = np.where(tiny, 0.5 - t2 / 24.0, 2.0 * (np.sin(0.5 * t) / t) ** 2)
-    s, co = np.sin(ts), np.cos(ts)
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0 - t6 / 362880.0, (ts - s) / ts**3)
-    c2 = np.where(small, 1.0 / 24.0 - t2 / 720.0 + t4 / 40320.0 - t6 / 3628800.0,
-                  (ts * ts + 2.0 * co - 2.0) / (2.0 * ts**4))
-    c3 = np.where(small, 1.0 / 120.0 - t2 / 2520.0 + t4 / 120960.0 - t6 / 9979200.0,
-                  (2.0 * ts - 3.0 * s + ts * co) / (2.0 * ts**5))
-    d = np.where(small, 1.0 / 12.0 + t2 / 720.0 + t4 / 30240.0 + t6 / 1209600.0,
-                 1.0 / (ts * ts) - (1.0 + co) / (2.0 * ts * s))
-    return a, b, c, c2, c3, d
+    if n_small < small.size:
+        ts = np.where(small, 1.0, th) if mixed else th
+        s, co = np.sin(ts), np.cos(ts)
+    out = []
+    for name in names.split():
+        if name in ("a", "b"):
+            out.append(_sin_coefficient(name, th, t2))
+            continue
+        if n_small:
+            p0, p1, p2, p3 = _SERIES[name]
+            series = p0 + t2 * (p1 + t2 * (p2 + t2 * p3))
+        if n_small == small.size:
+            out.append(series)
+        elif not mixed:
+            out.append(_closed(name, ts, s, co))
+        else:
+            out.append(np.where(small, series, _closed(name, ts, s, co)))
+    return out
+
+
+def _sin_coefficient(name: str, th, t2):
+    """``a = sin th / th`` or ``b = 2 sin^2(th/2) / th^2``, with their limits below ``TINY_ANGLE``."""
+    tiny = th < TINY_ANGLE
+    any_tiny = bool(np.any(tiny))
+    t = np.where(tiny, 1.0, th) if any_tiny else th
+    if name == "a":
+        value = np.sin(t) / t
+        return np.where(tiny, 1.0 - t2 / 6.0, value) if any_tiny else value
+    value = 2.0 * (np.sin(0.5 * t) / t) ** 2
+    return np.where(tiny, 0.5 - t2 / 24.0, value) if any_tiny else value
 
 
 def _poly(W: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
@@ -79,21 +119,21 @@ def _poly(W: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
 def so3_exp(w: np.ndarray) -> np.ndarray:
     """``(N, 3) -> (N, 3, 3)``: rotation matrices ``Exp(w)``."""
     w = np.asarray(w, dtype=float)
-    a, b, *_ = _coefficients(np.linalg.norm(w, axis=-1))
+    a, b = _coefficients(norm(w), "a b")
     return _poly(skew(w), a, b)
 
 
 def so3_left_jacobian(w: np.ndarray) -> np.ndarray:
     """``Jl(w)``; GTSAM's ``Rot3.ExpmapDerivative(w)`` is ``Jr(w) = Jl(-w)``."""
     w = np.asarray(w, dtype=float)
-    _, b, c, *_ = _coefficients(np.linalg.norm(w, axis=-1))
+    b, c = _coefficients(norm(w), "b c")
     return _poly(skew(w), b, c)
 
 
 def so3_left_jacobian_inverse(w: np.ndarray) -> np.ndarray:
     """``Jl(w)^-1``."""
     w = np.asarray(w, dtype=float)
-    d = _coefficients(np.linalg.norm(w, axis=-1))[5]
+    (d,) = _coefficients(norm(w), "d")
     return _poly(skew(w), np.full(d.shape, -0.5), d)
 
 
@@ -102,7 +142,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     cos_th = np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
     axis2 = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
-    sin_th = 0.5 * np.linalg.norm(axis2, axis=-1)
+    sin_th = 0.5 * norm(axis2)
     th = np.arctan2(sin_th, cos_th)
     small = th < TINY_ANGLE  # th / sin th has no cancellation above
     s = np.where(small, 1.0, sin_th)
@@ -117,7 +157,7 @@ def se3_exp(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(N, 6) -> (R, t)``: the poses ``Exp(xi)`` (GTSAM's ``Pose3.Expmap``)."""
     xi = np.asarray(xi, dtype=float)
     w, v = xi[..., :3], xi[..., 3:]
-    a, b, c, *_ = _coefficients(np.linalg.norm(w, axis=-1))
+    a, b, c = _coefficients(norm(w), "a b c")
     W = skew(w)
     R = _poly(W, a, b)
     t = np.einsum("...ij,...j->...i", _poly(W, b, c), v)
@@ -154,7 +194,7 @@ def se3_adjoint(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def _q_matrix(xi: np.ndarray) -> np.ndarray:
     """Barfoot's ``Q(v, omega)``, the lower-left block of the SE(3) left Jacobian."""
-    _, _, c, c2, c3, _ = _coefficients(np.linalg.norm(xi[..., :3], axis=-1))
+    c, c2, c3 = _coefficients(norm(xi[..., :3]), "c c2 c3")
     return _q_from(skew(xi[..., :3]), skew(xi[..., 3:]), c, c2, c3)
 
 
@@ -217,7 +257,8 @@ def se3_exp_and_right_jacobian(xi: np.ndarray, jacobian: bool = True):
     """``(R, t, Jr)`` of ``Exp(xi)`` in one pass (``Jr`` None unless asked); shares the trigonometry."""
     xi = np.asarray(xi, dtype=float)
     w, v = xi[..., :3], xi[..., 3:]
-    a, b, c, c2, c3, _ = _coefficients(np.linalg.norm(w, axis=-1))
+    names = "a b c c2 c3" if jacobian else "a b c"
+    a, b, c, *q = _coefficients(norm(w), names)
     W, V = skew(w), skew(v)
     WW = W @ W
     e = lambda k: k[..., None, None]  # noqa: E731
@@ -229,14 +270,14 @@ def se3_exp_and_right_jacobian(xi: np.ndarray, jacobian: bool = True):
     Jr3 = np.eye(3) - e(b) * W + e(c) * WW
     J[..., :3, :3] = Jr3
     J[..., 3:, 3:] = Jr3
-    J[..., 3:, :3] = _q_from(-W, -V, c, c2, c3)
+    J[..., 3:, :3] = _q_from(-W, -V, c, *q)
     return R, t, J
 
 
 def se3_log_and_right_jacobian_inverse(R: np.ndarray, t: np.ndarray):
     """``(Log(R, t), Jr^-1)`` at that twist in one pass."""
     w = so3_log(R)
-    _, _, c, c2, c3, d = _coefficients(np.linalg.norm(w, axis=-1))
+    c, c2, c3, d = _coefficients(norm(w), "c c2 c3 d")
     W = skew(w)
     WW = W @ W
     e = lambda k: k[..., None, None]  # noqa: E731

@@ -1,7 +1,14 @@
-"""``screwgraph bench estimator``: online update latency and batch solve time.
+"""``screwgraph bench estimator``: online update latency, and the time of one batch estimate per form of the graph.
 
 Usage:
     screwgraph bench estimator --sizes 50,200,1000 --out results/bench-estimator.json
+    screwgraph bench estimator --batch-sizes 3,10,20,100,1000 --out results/bench-estimator.json
+
+Batch per call (``--batch-sizes``): ``estimate_articulation`` on N noisy poses (``noisy`` profile) of one
+door over 20 degrees, in-process (start-up paid once), for each form of the graph (``EstimatorConfig.angles``:
+the paper's graph with part poses and angles as variables, and the eliminated one of issue 12). CPU time
+(``time.process_time``) and wall time, median over ``--repeats`` calls; the forms' types and twists are
+compared on the same input (tangent similarity between them over the measured arc).
 
 A 90-degree door is streamed (``noisy`` profile, which makes nearly every control-loop pose a
 selected measurement) into the online estimator. For each size N the table reports the median and
@@ -62,6 +69,47 @@ def _batch_time(est: OnlineArticulationEstimator, n: int) -> float:
     return time.perf_counter() - start
 
 
+def bench_batch(sizes: list[int], repeats: int = 5, seed: int = 0, forms=("variables", "eliminated")) -> list[dict]:
+    """One row per size: per form the median CPU and wall ms of a batch estimate, its type and similarity."""
+    from screwgraph.estimation.batch_estimator import estimate_articulation
+    from screwgraph.metrics import tangent_similarity
+    from screwgraph.synthetic import measure
+
+    noise = NOISE_PROFILES["noisy"]
+    rows = []
+    for n in sizes:
+        rng = np.random.default_rng([seed, n])
+        truth = sample_door(rng)
+        span = np.deg2rad(20.0)
+        trajectory = measure(truth, np.linspace(0.0, span, n), noise, rng)
+        row = {"poses": n}
+        for form in forms:
+            config = EstimatorConfig(noise=noise, angles=form)
+            cpu, wall = [], []
+            for _ in range(max(1, repeats if n <= 100 else 1)):
+                c0, w0 = time.process_time(), time.perf_counter()
+                estimate = estimate_articulation(trajectory, config)
+                cpu.append(time.process_time() - c0)
+                wall.append(time.perf_counter() - w0)
+            row[form] = {"cpu_ms": 1e3 * float(np.median(cpu)), "wall_ms": 1e3 * float(np.median(wall)),
+                         "joint_type": estimate.joint_type.value,
+                         "similarity_to_truth": tangent_similarity(estimate.twist_world, truth.grasp_position,
+                                                                   truth.grasp_velocity, span)}
+        rows.append(row)
+    return rows
+
+
+def _print_batch(rows: list[dict], forms) -> None:
+    head = " | ".join(f"{f} CPU ms | {f} wall ms | {f} type, similarity" for f in forms)
+    print(f"| poses | {head} | CPU ratio |")
+    print("|---" * (2 + 3 * len(forms)) + "|")
+    for r in rows:
+        cells = " | ".join(f"{r[f]['cpu_ms']:.1f} | {r[f]['wall_ms']:.1f} | {r[f]['joint_type']}, {r[f]['similarity_to_truth']:.3f}"
+                           for f in forms)
+        ratio = r[forms[0]]["cpu_ms"] / r[forms[-1]]["cpu_ms"]
+        print(f"| {r['poses']} | {cells} | {ratio:.1f} |")
+
+
 def run_from_args(args) -> int:
     try:
         sizes = sorted(int(s) for s in args.sizes.split(","))
@@ -69,13 +117,30 @@ def run_from_args(args) -> int:
         raise InputError(f"--sizes must be comma-separated integers; got {args.sizes!r}") from None
     if sizes[0] < 25:
         raise InputError(f"--sizes must all be at least 25 (the latency window is {WINDOW}); got {sizes[0]}")
+    report = {}
+    if args.batch_sizes:
+        try:
+            batch_sizes = sorted(int(s) for s in args.batch_sizes.split(","))
+        except ValueError:
+            raise InputError(f"--batch-sizes must be comma-separated integers; got {args.batch_sizes!r}") from None
+        if batch_sizes[0] < 3:
+            raise InputError(f"--batch-sizes must all be at least 3 (poses of one door); got {batch_sizes[0]}")
+        forms = ("variables", "eliminated")
+        report["batch"] = bench_batch(batch_sizes, args.repeats, args.seed, forms)
+        _print_batch(report["batch"], forms)
+    if args.batch_sizes and not args.online:
+        return _write(args.out, report)
     rows = bench_online(sizes, args.seed)
     print("| measurements in graph | update median (ms) | update p95 (ms) | batch solve (s) |")
     print("|---|---|---|---|")
     for r in rows:
         print(f"| {r['n_measurements']} | {r['update_median_ms']:.2f} | {r['update_p95_ms']:.2f} | {r['batch_solve_s']:.2f} |")
-    out = Path(args.out)
+    return _write(args.out, {**report, "rows": rows, "target_update_median_ms_at_200": 1.0})
+
+
+def _write(path: str, report: dict) -> int:
+    out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows, "target_update_median_ms_at_200": 1.0}, indent=1))
+    out.write_text(json.dumps(report, indent=1))
     print(f"wrote {out}")
     return 0

@@ -36,6 +36,9 @@ class EstimatorConfig:
             prior can be confidently wrong: measured on a campaign flap, a prior 125 deg off with 1 deg
             standard deviations held the revolute fit at 18 times the prior-free cost. None keeps the
             prior whatever the data say.
+        angles: how the graph holds each measurement's part pose and angle: ``"variables"`` (the paper's
+            graph: a Pose3 and an angle per measurement) or ``"eliminated"`` (both eliminated inside one
+            factor of all measurements, ``projected_articulation_factor``; the same fit, issue 12).
     """
 
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)

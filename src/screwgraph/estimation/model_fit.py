@@ -116,10 +116,10 @@ def _initial_values(model, settings, trajectory, indices, T_world_ref, xi_ref):
     return values
 
 
-def _solve(graph, values, max_iterations):
+def _solve(graph, values, max_iterations, relative_tolerance=1e-10):
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
-    params.setRelativeErrorTol(1e-10)
+    params.setRelativeErrorTol(relative_tolerance)
     params.setAbsoluteErrorTol(1e-12)
     try:
         result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
@@ -192,15 +192,7 @@ def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance,
         insert_joint_parameter(values, ag.KEY_XI, model, xi_ref)
         values.insert(ag.KEY_REF, T_world_ref)
         problems.append((graph, values, data))
-    if max_starts is not None and len(problems) > max_starts:
-        initial_cost = [graph.error(values) for graph, values, _ in problems]
-        problems = [problems[i] for i in np.argsort(initial_cost)[:max_starts]]
-    best = (None, np.inf, None, None)
-    for graph, values, data in problems:
-        result, error = _solve(graph, values, config.max_iterations)
-        if error < best[1]:
-            best = (result, error, graph, data)
-    result, _, graph, data = best
+    result, graph, data = _solve_from_best_starts(problems, config, max_starts)
     if result is None:
         raise EstimationError(f"no start of the {model} model converged on {trajectory.source}")
     thetas = data.angles_at(result, ag.KEY_XI, ag.KEY_REF)
@@ -212,6 +204,36 @@ def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance,
                     thetas=thetas, data_error=float(data_graph.error(result)),
                     n_params=ag.MODEL_DOF[model] + (3 if settings.position_only else 6), n_obs=dim * n,
                     n_local=n - 1, obs_dim=dim, graph=graph, values=result, data=data_graph)
+
+
+#: The eliminated graph's starts solved whatever their cost (the rest only if they begin below the best end).
+ELIMINATED_STARTS = 2
+#: Relative decrease of the cost below which the eliminated graph's solve stops. The type choice compares
+#: costs to about 0.1 (half chi-square units); 1e-6 of a cost is far below that for any cost under 1e4, and
+#: a fit that costs more loses its comparison by far more.
+ELIMINATED_RELATIVE_TOLERANCE = 1e-6
+
+
+def _solve_from_best_starts(problems, config, max_starts):
+    """Solve the starts in order of their cost; returns the lowest end ``(values, graph, data)``.
+
+    With the angles eliminated, a start's cost is that of its own best angles, a good guide to where it
+    ends. The ``ELIMINATED_STARTS`` (or ``max_starts``) cheapest are solved; a further start is solved only
+    if it begins below the lowest cost reached so far (it must then end lower still, so it cannot be
+    skipped). The closed-form starts of one model often lead to one minimum: solving each of them was most of
+    the batch's time.
+    """
+    costs = np.array([graph.error(values) for graph, values, _ in problems])
+    always = ELIMINATED_STARTS if max_starts is None else max_starts
+    best = (None, np.inf, None, None)
+    for rank, i in enumerate(np.argsort(costs)):
+        if rank >= always and not costs[i] < best[1]:
+            continue
+        graph, values, data = problems[i]
+        result, error = _solve(graph, values, config.max_iterations, ELIMINATED_RELATIVE_TOLERANCE)
+        if error < best[1]:
+            best = (result, error, graph, data)
+    return best[0], best[2], best[3]
 
 
 def _model_fit(model, settings, trajectory, data, graph, result) -> ModelFit:

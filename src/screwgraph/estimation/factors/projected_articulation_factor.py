@@ -72,6 +72,7 @@ class ProjectedArticulation:
         self.thetas = np.asarray(thetas, dtype=float).copy()
         self.thetas[0] = 0.0
         self.obs_dim = sigmas.size
+        self._last = None  # (the arguments, the result) of the latest angle solve
 
     def __len__(self) -> int:
         return self.p_world.shape[0]
@@ -106,6 +107,9 @@ class ProjectedArticulation:
         Stops when no measurement's cost can fall by more than ``ANGLE_TOLERANCE`` (whitened units) by a
         further step: the evaluation is then that of the optimum to well below the solver's tolerances.
         """
+        key = (xi.tobytes(), np.asarray(R_B).tobytes(), np.asarray(t_B).tobytes())
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]  # the solver linearises where it has just evaluated the error
         thetas = self.thetas.copy()
         max_step = MAX_ANGLE_STEP / max(float(np.linalg.norm(xi)), 1e-12)
         for _ in range(ANGLE_ITERATIONS):
@@ -122,6 +126,7 @@ class ProjectedArticulation:
             step[0] = 0.0
             thetas = thetas + step
         self.thetas = thetas
+        self._last = (key, (thetas, w, j, cache))
         return thetas, w, j, cache
 
     def solve_angles(self, xi, R_B, t_B) -> np.ndarray:
@@ -147,7 +152,7 @@ class ProjectedArticulation:
 
     def _robust(self, w, d_xi, d_B, jacobians):
         k = self.huber
-        x = np.linalg.norm(w, axis=1)
+        x = lb.norm(w)
         out = x > k
         if not np.any(out):
             return w, d_xi, d_B
