@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from scipy.stats import chi2
-
 from screwgraph.errors import InputError
 from screwgraph.estimation import articulation_graph as ag
+from screwgraph.estimation.chi_square import chi2_quantile
 from screwgraph.estimation.type_evidence import TypeEvidenceConfig
 from screwgraph.noise_profile import MeasurementNoise
 
@@ -63,7 +62,7 @@ class EstimatorConfig:
         """The rise of a fit's data cost, caused by the prior, beyond which the prior is dropped (inf: never)."""
         if self.prior_conflict_probability is None:
             return float("inf")
-        return 0.5 * float(chi2.ppf(self.prior_conflict_probability, df=ag.MODEL_DOF[model]))
+        return 0.5 * float(chi2_quantile(self.prior_conflict_probability, ag.MODEL_DOF[model]))
 
     def graph_settings(self, position_only: bool) -> ag.GraphSettings:
         return ag.GraphSettings(self.noise, position_only, self.robust, self.model_sigma_ratio)

@@ -35,7 +35,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import i0e, logsumexp
 
 from screwgraph.errors import InputError
 from screwgraph.noise_profile import MeasurementNoise
@@ -100,10 +99,26 @@ def log_bayes_factor_revolute(likelihood_ratio: float, c_hat: float, sigma_c: fl
         return 0.0  # no travel: the data say nothing about curvature
     kappa = np.geomspace(1.0 / config.radius_max_m, 1.0 / config.radius_min_m, 256)
     x = c_hat * kappa / sigma_c**2
-    log_terms = -0.5 * ((kappa - c_hat) / sigma_c) ** 2 + np.log(i0e(x))
+    log_terms = -0.5 * ((kappa - c_hat) / sigma_c) ** 2 + log_i0e(x)
     weights = np.full(kappa.size, 1.0 / (kappa.size - 1))  # trapezoid rule in log(kappa)
     weights[[0, -1]] *= 0.5
-    return float(0.5 * max(likelihood_ratio, 0.0) + logsumexp(log_terms, b=weights))
+    top = float(np.max(log_terms))
+    return float(0.5 * max(likelihood_ratio, 0.0) + top + np.log(np.sum(weights * np.exp(log_terms - top))))
+
+
+#: Above this argument ``I0`` overflows a double; the asymptotic series is exact to 1e-13 relative there.
+I0_ASYMPTOTIC_FROM = 700.0
+
+
+def log_i0e(x: np.ndarray) -> np.ndarray:
+    """``log(exp(-x) I0(x))`` for ``x >= 0``: numpy's ``i0`` below 700, its asymptotic series above."""
+    x = np.asarray(x, dtype=float)
+    small = x < I0_ASYMPTOTIC_FROM
+    direct = np.log(np.i0(np.where(small, x, 0.0))) - np.where(small, x, 0.0)
+    big = np.where(small, I0_ASYMPTOTIC_FROM, x)
+    inv = 1.0 / (8.0 * big)
+    series = -0.5 * np.log(2.0 * np.pi * big) + np.log1p(inv * (1.0 + inv * (4.5 + inv * 37.5)))
+    return np.where(small, direct, series)
 
 
 def revolute_probability(log_bayes_factor: float, config: TypeEvidenceConfig, prior_revolute: float | None = None) -> float:

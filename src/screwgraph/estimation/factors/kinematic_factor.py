@@ -21,7 +21,8 @@ from functools import partial
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
+
+from screwgraph.estimation.chi_square import chi2_quantile
 
 #: Probability mass of inliers that the Huber kernel leaves untouched.
 HUBER_INLIER_QUANTILE = 0.99
@@ -41,7 +42,7 @@ def kinematic_noise(sigma_position_m: float, sigma_rotation_rad, robust: bool = 
     gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     if not robust:
         return gaussian
-    k = float(np.sqrt(chi2.ppf(HUBER_INLIER_QUANTILE, df=sigmas.size)))
+    k = float(np.sqrt(chi2_quantile(HUBER_INLIER_QUANTILE, sigmas.size)))
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), gaussian)
 
 

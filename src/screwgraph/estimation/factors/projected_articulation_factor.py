@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 
 from screwgraph import lie_batch as lb
+from screwgraph.estimation.chi_square import chi2_quantile
 from screwgraph.estimation.factors.kinematic_factor import HUBER_INLIER_QUANTILE
 from screwgraph.estimation.joint_parameters import twist_and_jacobian
 from screwgraph.noise_profile import MeasurementNoise
@@ -68,7 +68,7 @@ class ProjectedArticulation:
             sigmas = np.r_[noise.rotation_sigmas_rad, np.full(3, noise.sigma_position_m)]
             self.R_z_world = np.swapaxes(lb.rotations_from_quaternions_xyzw(trajectory.quaternions_xyzw), -1, -2)
         self.inv_sigma = 1.0 / (sigmas * np.sqrt(1.0 + model_sigma_ratio**2))
-        self.huber = float(np.sqrt(chi2.ppf(HUBER_INLIER_QUANTILE, df=sigmas.size))) if robust else None
+        self.huber = float(np.sqrt(chi2_quantile(HUBER_INLIER_QUANTILE, sigmas.size))) if robust else None
         self.thetas = np.asarray(thetas, dtype=float).copy()
         self.thetas[0] = 0.0
         self.obs_dim = sigmas.size
