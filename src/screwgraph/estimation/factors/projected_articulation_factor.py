@@ -44,8 +44,11 @@ from screwgraph.trajectory import Trajectory
 
 #: Gauss-Newton steps of the angles per evaluation, at most (2-3 are taken from a warm start).
 ANGLE_ITERATIONS = 12
-#: The angles have converged when a further step could lower no measurement's cost (0.5 |w|^2) by this much.
+#: The angles have converged when a further step could lower no measurement's cost (0.5 |w|^2) by more than
+#: this, plus ``ANGLE_RELATIVE_TOLERANCE`` of |w|^2 (a measurement far off the model, as a door's under the
+#: prismatic model, converges only linearly and needs no more digits than the comparison of models uses).
 ANGLE_TOLERANCE = 1e-18
+ANGLE_RELATIVE_TOLERANCE = 1e-14
 #: The largest angle step, in units of ``1 / |xi|`` (half a radian about a hinge, 0.5 m along a slide).
 MAX_ANGLE_STEP = 0.5
 
@@ -120,11 +123,13 @@ class ProjectedArticulation:
             jj_safe = np.where(ok, jj, 1.0)
             decrease = np.where(ok, 0.5 * jw * jw / jj_safe, 0.0)
             decrease[0] = 0.0
-            if decrease.max() < ANGLE_TOLERANCE:
+            if np.all(decrease < ANGLE_TOLERANCE + ANGLE_RELATIVE_TOLERANCE * np.einsum("nd,nd->n", w, w)):
                 break
             step = np.clip(np.where(ok, -jw / jj_safe, 0.0), -max_step, max_step)
             step[0] = 0.0
             thetas = thetas + step
+        else:
+            w, j, cache = self._whitened(xi, R_B, t_B, thetas)  # the evaluation belongs to the angles returned
         self.thetas = thetas
         self._last = (key, (thetas, w, j, cache))
         return thetas, w, j, cache
