@@ -41,7 +41,7 @@ from screwgraph.estimation.initial_guess import (
     candidate_twists_world,
 )
 from screwgraph.estimation.measurement_selection import MeasurementSelector
-from screwgraph.estimation.model_fit import fit_joint_model, fit_rigid
+from screwgraph.estimation.model_fit import fit_joint_model, fit_rigid, with_full_graph
 from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
 
@@ -201,7 +201,7 @@ class OnlineArticulationEstimator:
                 starts.append(state.twist_world())
         k = self.config.resolve_starts
         for model, state in self._ml_states.items():
-            state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts, k))
+            state.reset(self._batch_fit(model, trajectory, None, starts, k))
         for model, state in self._states.items():
             # A prior-free twin has just been fitted from every start: the prior's fit starts from it.
             own = starts
@@ -209,11 +209,16 @@ class OnlineArticulationEstimator:
                 own = [self._ml_states[model].fit.twist_world]
                 if state.latest is not None:
                     own += [state.fit.twist_world, state.twist_world()]
-            state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, own, k))
+            state.reset(self._batch_fit(model, trajectory, self.prior, own, k))
         self._last_resolve_n = len(trajectory)
         self.batch_resolves += 1
         self._select()
         return self._estimate
+
+    def _batch_fit(self, model: JointType, trajectory: Trajectory, prior, starts, max_starts: int):
+        """A batch fit of one model for an iSAM2 rebuild (solved in the configured graph form, handed over in the full one)."""
+        fit = fit_joint_model(model, trajectory, self.config.estimator, prior, starts, max_starts)
+        return with_full_graph(fit, trajectory, self.config.estimator, prior)
 
     def _all_states(self) -> list[IncrementalModel]:
         return list(self._states.values()) + list(self._ml_states.values())
@@ -259,8 +264,7 @@ class OnlineArticulationEstimator:
             trajectory = self.trajectory()
             starts = candidate_twists_world(trajectory) + [state.twist_world()]
             try:
-                state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts,
-                                            self.config.resolve_starts))
+                state.reset(self._batch_fit(model, trajectory, None, starts, self.config.resolve_starts))
             except RuntimeError:  # an indeterminate system (measured once in a campaign): keep the state
                 continue
             self.repairs += 1
