@@ -55,15 +55,13 @@ def _close(a, b, atol: float = ATOL) -> None:
 @given(stacks)
 def test_exp_adjoint_and_right_jacobian_match_gtsam(case) -> None:
     _, xi = case
-    R, t, J = lb.se3_exp_and_right_jacobian(xi)
-    R2, t2 = lb.se3_exp(xi)
-    _close(R, R2), _close(t, t2)
+    R, t = lb.se3_exp(xi)
+    J = lb.se3_right_jacobian(xi)
     for k in range(len(xi)):
         T = gtsam.Pose3.Expmap(xi[k])
         _close(R[k], T.rotation().matrix())
         _close(t[k], T.translation())
         _close(J[k], gtsam.Pose3.ExpmapDerivative(xi[k]))
-        _close(lb.se3_right_jacobian(xi)[k], gtsam.Pose3.ExpmapDerivative(xi[k]))
         _close(lb.se3_adjoint(R, t)[k], T.AdjointMap())
         _close(lb.so3_exp(xi[:, :3])[k], gtsam.Rot3.Expmap(xi[k, :3]).matrix())
 

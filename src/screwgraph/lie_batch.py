@@ -182,14 +182,19 @@ def se3_inverse(R, t) -> tuple[np.ndarray, np.ndarray]:
     return Rt, -np.einsum("...ij,...j->...i", Rt, t)
 
 
+def _blocks(diagonal: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """The ``(N, 6, 6)`` matrices ``[[diagonal, 0], [lower, diagonal]]`` (adjoints and SE(3) Jacobians)."""
+    out = np.zeros(diagonal.shape[:-2] + (6, 6))
+    out[..., :3, :3] = diagonal
+    out[..., 3:, 3:] = diagonal
+    out[..., 3:, :3] = lower
+    return out
+
+
 def se3_adjoint(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``Ad(T) = [[R, 0], [t^ R, R]]`` (GTSAM's ``Pose3.AdjointMap``), ``(N, 6, 6)``."""
     R = np.asarray(R, dtype=float)
-    out = np.zeros(R.shape[:-2] + (6, 6))
-    out[..., :3, :3] = R
-    out[..., 3:, 3:] = R
-    out[..., 3:, :3] = skew(t) @ R
-    return out
+    return _blocks(R, skew(t) @ R)
 
 
 def _q_matrix(xi: np.ndarray) -> np.ndarray:
@@ -201,12 +206,7 @@ def _q_matrix(xi: np.ndarray) -> np.ndarray:
 def se3_left_jacobian(xi: np.ndarray) -> np.ndarray:
     """The SE(3) left Jacobian ``Jl(xi)``, ``(N, 6, 6)``."""
     xi = np.asarray(xi, dtype=float)
-    J = so3_left_jacobian(xi[..., :3])
-    out = np.zeros(xi.shape[:-1] + (6, 6))
-    out[..., :3, :3] = J
-    out[..., 3:, 3:] = J
-    out[..., 3:, :3] = _q_matrix(xi)
-    return out
+    return _blocks(so3_left_jacobian(xi[..., :3]), _q_matrix(xi))
 
 
 def se3_right_jacobian(xi: np.ndarray) -> np.ndarray:
@@ -216,20 +216,15 @@ def se3_right_jacobian(xi: np.ndarray) -> np.ndarray:
 
 def se3_right_jacobian_inverse(xi: np.ndarray) -> np.ndarray:
     """``Jr(xi)^-1``: GTSAM's ``Pose3.LogmapDerivative`` (at the twist ``xi = Log(T)``)."""
-    xi = -np.asarray(xi, dtype=float)
-    J_inv = so3_left_jacobian_inverse(xi[..., :3])
-    out = np.zeros(xi.shape[:-1] + (6, 6))
-    out[..., :3, :3] = J_inv
-    out[..., 3:, 3:] = J_inv
-    out[..., 3:, :3] = -J_inv @ _q_matrix(xi) @ J_inv
-    return out
+    xi = np.asarray(xi, dtype=float)
+    c, c2, c3, d = _coefficients(norm(xi[..., :3]), "c c2 c3 d")
+    return _right_jacobian_inverse(skew(xi[..., :3]), skew(xi[..., 3:]), c, c2, c3, d)
 
 
-def poses_to_arrays(poses) -> tuple[np.ndarray, np.ndarray]:
-    """A list of ``gtsam.Pose3`` as ``(R, t)`` stacks."""
-    R = np.array([T.rotation().matrix() for T in poses]).reshape(-1, 3, 3)
-    t = np.array([T.translation() for T in poses], dtype=float).reshape(-1, 3)
-    return R, t
+def _right_jacobian_inverse(W, V, c, c2, c3, d) -> np.ndarray:
+    """``Jr^-1 = Jl(-xi)^-1 = [[A, 0], [-A Q(-v, -omega) A, A]]`` with ``A = I + W / 2 + d W^2``."""
+    A = _poly(W, np.full(d.shape, 0.5), d)
+    return _blocks(A, -A @ _q_from(-W, -V, c, c2, c3) @ A)
 
 
 def rotations_from_quaternions_xyzw(q: np.ndarray) -> np.ndarray:
@@ -253,39 +248,10 @@ def _q_from(W, V, c, c2, c3):
     return 0.5 * V + e(c) * (WV + VW + WVW) + e(c2) * (WW @ V + V @ WW - 3.0 * WVW) + e(c3) * (WVW @ W + W @ WVW)
 
 
-def se3_exp_and_right_jacobian(xi: np.ndarray, jacobian: bool = True):
-    """``(R, t, Jr)`` of ``Exp(xi)`` in one pass (``Jr`` None unless asked); shares the trigonometry."""
-    xi = np.asarray(xi, dtype=float)
-    w, v = xi[..., :3], xi[..., 3:]
-    names = "a b c c2 c3" if jacobian else "a b c"
-    a, b, c, *q = _coefficients(norm(w), names)
-    W, V = skew(w), skew(v)
-    WW = W @ W
-    e = lambda k: k[..., None, None]  # noqa: E731
-    R = np.eye(3) + e(a) * W + e(b) * WW
-    t = np.einsum("...ij,...j->...i", np.eye(3) + e(b) * W + e(c) * WW, v)
-    if not jacobian:
-        return R, t, None
-    J = np.zeros(xi.shape[:-1] + (6, 6))
-    Jr3 = np.eye(3) - e(b) * W + e(c) * WW
-    J[..., :3, :3] = Jr3
-    J[..., 3:, 3:] = Jr3
-    J[..., 3:, :3] = _q_from(-W, -V, c, *q)
-    return R, t, J
-
-
 def se3_log_and_right_jacobian_inverse(R: np.ndarray, t: np.ndarray):
     """``(Log(R, t), Jr^-1)`` at that twist in one pass."""
     w = so3_log(R)
     c, c2, c3, d = _coefficients(norm(w), "c c2 c3 d")
     W = skew(w)
-    WW = W @ W
-    e = lambda k: k[..., None, None]  # noqa: E731
-    Jl_inv = np.eye(3) - 0.5 * W + e(d) * WW
-    v = np.einsum("...ij,...j->...i", Jl_inv, np.asarray(t, dtype=float))
-    Jr_inv3 = np.eye(3) + 0.5 * W + e(d) * WW
-    out = np.zeros(w.shape[:-1] + (6, 6))
-    out[..., :3, :3] = Jr_inv3
-    out[..., 3:, 3:] = Jr_inv3
-    out[..., 3:, :3] = -Jr_inv3 @ _q_from(-W, -skew(v), c, c2, c3) @ Jr_inv3
-    return np.concatenate([w, v], axis=-1), out
+    v = np.einsum("...ij,...j->...i", _poly(W, np.full(d.shape, -0.5), d), np.asarray(t, dtype=float))
+    return np.concatenate([w, v], axis=-1), _right_jacobian_inverse(W, skew(v), c, c2, c3, d)
