@@ -177,14 +177,15 @@ def fit_joint_model(
 def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance, xi_tilde, starts, max_starts):
     """``fit_joint_model`` on the graph whose part poses and angles are eliminated (``projected_articulation_factor``)."""
     indices = np.arange(len(trajectory))
+    measurements = ProjectedArticulation(model, trajectory, settings.noise, settings.robust, settings.model_sigma_ratio,
+                                         np.zeros(len(trajectory)))
     problems = []
     for xi_world in starts:
         xi_ref = cast_to_model(xi_world, model, T_world_ref)
         if xi_ref is None:
             continue
         thetas = project_thetas(trajectory, indices, T_world_ref, xi_ref)
-        data = ProjectedArticulation(model, trajectory, settings.noise, settings.robust, settings.model_sigma_ratio,
-                                     thetas - thetas[0])
+        data = measurements.starting_at(thetas - thetas[0])
         graph = gtsam.NonlinearFactorGraph()
         graph.add(data.factor(ag.KEY_XI, ag.KEY_REF))
         graph.push_back(ag.model_factors(model, settings, xi_ref if xi_tilde is None else xi_tilde, T_world_ref, affordance))
@@ -195,15 +196,10 @@ def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance,
     result, graph, data = _solve_from_best_starts(problems, config, max_starts)
     if result is None:
         raise EstimationError(f"no start of the {model} model converged on {trajectory.source}")
-    thetas = data.angles_at(result, ag.KEY_XI, ag.KEY_REF)
     data_graph = gtsam.NonlinearFactorGraph()
     data_graph.add(graph.at(0))
-    dim = ag.data_dimension(settings)
-    n = len(trajectory)
-    return ModelFit(model=model, T_world_ref=result.atPose3(ag.KEY_REF), xi_ref=read_twist(model, result, ag.KEY_XI),
-                    thetas=thetas, data_error=float(data_graph.error(result)),
-                    n_params=ag.MODEL_DOF[model] + (3 if settings.position_only else 6), n_obs=dim * n,
-                    n_local=n - 1, obs_dim=dim, graph=graph, values=result, data=data_graph)
+    return model_fit_from_values(model, settings, len(trajectory), result, data_graph, graph,
+                                 thetas=data.angles_at(result, ag.KEY_XI, ag.KEY_REF))
 
 
 def with_full_graph(fit: ModelFit, trajectory: Trajectory, config: EstimatorConfig, prior: TwistPrior | None = None,
@@ -290,13 +286,15 @@ def _model_fit(model, settings, trajectory, data, graph, result) -> ModelFit:
 
 def model_fit_from_values(model: JointType, settings: ag.GraphSettings, n: int, values: gtsam.Values,
                           data: gtsam.NonlinearFactorGraph | None, graph: gtsam.NonlinearFactorGraph | None = None,
-                          ) -> ModelFit:
+                          thetas: np.ndarray | None = None) -> ModelFit:
     """A ModelFit from the solved values of a model's graph over measurements ``0 .. n-1``.
 
     ``data`` (the kinematic and articulation factors) gives ``data_error``; without it the error is
-    reported as NaN (callers that only need the twist skip the cost of evaluating it).
+    reported as NaN (callers that only need the twist skip the cost of evaluating it). ``thetas`` are read
+    from ``values`` unless given (the eliminated graph has no angle variables).
     """
-    thetas = np.array([0.0] + [values.atDouble(ag.key_theta(k)) for k in range(1, n)])
+    if thetas is None:
+        thetas = np.array([0.0] + [values.atDouble(ag.key_theta(k)) for k in range(1, n)])
     dim = ag.data_dimension(settings)
     ref_dof = 3 if settings.position_only else 6
     return ModelFit(

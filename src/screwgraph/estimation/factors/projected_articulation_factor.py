@@ -31,6 +31,8 @@ robust kernel's Jacobian ``s (I - w^ w^T) + (k / f) w^ w^T`` (``f = x s``, ``w^ 
 
 from __future__ import annotations
 
+import copy
+
 import gtsam
 import numpy as np
 
@@ -79,6 +81,14 @@ class ProjectedArticulation:
 
     def __len__(self) -> int:
         return self.p_world.shape[0]
+
+    def starting_at(self, thetas: np.ndarray) -> "ProjectedArticulation":
+        """The same measurements (their arrays shared, not rebuilt) with the angles started at ``thetas``."""
+        other = copy.copy(self)
+        other.thetas = np.asarray(thetas, dtype=float).copy()
+        other.thetas[0] = 0.0
+        other._last = None
+        return other
 
     # -- the residual of every measurement at given angles ------------------------------------------------
     def _whitened(self, xi, R_B, t_B, thetas):
