@@ -7,8 +7,8 @@ Usage:
 Batch per call (``--batch-sizes``): ``estimate_articulation`` on N noisy poses (``noisy`` profile) of one
 door over 20 degrees, in-process (start-up paid once), for each form of the graph (``EstimatorConfig.angles``:
 the paper's graph with part poses and angles as variables, and the eliminated one of issue 12). CPU time
-(``time.process_time``) and wall time, median over ``--repeats`` calls; the forms' types and twists are
-compared on the same input (tangent similarity between them over the measured arc).
+(``time.process_time``) and wall time, median over ``--repeats`` calls; each form's type and tangent
+similarity to the true door over the measured arc, so that a speed-up is shown with the answers it gave.
 
 A 90-degree door is streamed (``noisy`` profile, which makes nearly every control-loop pose a
 selected measurement) into the online estimator. For each size N the table reports the median and
@@ -110,21 +110,22 @@ def _print_batch(rows: list[dict], forms) -> None:
         print(f"| {r['poses']} | {cells} | {ratio:.1f} |")
 
 
-def run_from_args(args) -> int:
+def _sizes(flag: str, text: str, minimum: int, why: str) -> list[int]:
+    """The sorted sizes of a comma-separated flag; InputError if one is not an integer or below ``minimum``."""
     try:
-        sizes = sorted(int(s) for s in args.sizes.split(","))
+        sizes = sorted(int(s) for s in text.split(","))
     except ValueError:
-        raise InputError(f"--sizes must be comma-separated integers; got {args.sizes!r}") from None
-    if sizes[0] < 25:
-        raise InputError(f"--sizes must all be at least 25 (the latency window is {WINDOW}); got {sizes[0]}")
+        raise InputError(f"{flag} must be comma-separated integers; got {text!r}") from None
+    if sizes[0] < minimum:
+        raise InputError(f"{flag} must all be at least {minimum} ({why}); got {sizes[0]}")
+    return sizes
+
+
+def run_from_args(args) -> int:
+    sizes = _sizes("--sizes", args.sizes, 25, f"the latency window is {WINDOW}")
     report = {}
     if args.batch_sizes:
-        try:
-            batch_sizes = sorted(int(s) for s in args.batch_sizes.split(","))
-        except ValueError:
-            raise InputError(f"--batch-sizes must be comma-separated integers; got {args.batch_sizes!r}") from None
-        if batch_sizes[0] < 3:
-            raise InputError(f"--batch-sizes must all be at least 3 (poses of one door); got {batch_sizes[0]}")
+        batch_sizes = _sizes("--batch-sizes", args.batch_sizes, 3, "poses of one door")
         forms = ("variables", "eliminated")
         report["batch"] = bench_batch(batch_sizes, args.repeats, args.seed, forms)
         _print_batch(report["batch"], forms)
