@@ -303,14 +303,12 @@ def test_slip_does_not_flip_converged_type(seed, max_resolve):
 
 
 class _DoorFeed:
-    """A noisy door opened to ``max_deg`` in ``n_poses`` steps, fed to an estimator that stops batch
-    re-solves after 10 measurements (so that iSAM2 does the work)."""
+    """A noisy door opened to ``max_deg`` in ``n_poses`` steps, fed to the online estimator."""
 
     def __init__(self, seed: int, max_deg: float, n_poses: int):
         self.rng = np.random.default_rng(seed)
         self.truth = sample_door(self.rng)
-        self.est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY),
-                                                            max_resolve_measurements=10))
+        self.est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY)))
         self._thetas = iter(np.linspace(0.0, np.deg2rad(max_deg), n_poses))
 
     def until(self, n_measurements: int) -> OnlineArticulationEstimator:
@@ -319,85 +317,75 @@ class _DoorFeed:
         return self.est
 
 
-def test_an_indeterminate_isam2_update_is_rolled_back_by_a_batch_re_solve():
-    """iSAM2 raises on an indeterminate linear system; the estimator re-solves instead of crashing."""
+def test_a_step_that_cannot_be_solved_is_rolled_back_by_a_batch_re_solve():
+    """A singular or non-finite update (a hinge hundreds of metres away makes the system near singular:
+    campaign seed 4, trial 94) is not absorbed: the estimator re-solves in batch instead of crashing."""
     feed = _DoorFeed(4, 30.0, 400)
     est = feed.until(20)
-
-    class Indeterminate:
-        def update(self, *args):
-            raise RuntimeError("Indeterminate linear system detected while working near variable x0")
-
     for state in est._states.values():
-        state.isam = Indeterminate()
+        state.H = np.full_like(state.H, np.nan)
     resolves = est.batch_resolves
     feed.until(21)
     assert est.batch_resolves == resolves + 1
-    assert all(not isinstance(s.isam, Indeterminate) for s in est._states.values())
+    assert all(np.all(np.isfinite(s.H)) and s.n == 21 for s in est._states.values())
     assert np.all(np.isfinite(est.twist_world()))
-
-
-def test_a_rebuild_that_cholesky_cannot_factor_falls_back_to_qr_and_keeps_it(monkeypatch):
-    """Campaign seed 4, trial 94 (a drawer): the revolute model's batch fit had its hinge 300 m away
-    (Jacobian condition 3e7), iSAM2's Cholesky called it indeterminate and the trial crashed. Here a
-    Cholesky that always fails stands in for that conditioning: the rebuild must succeed with QR."""
-    import screwgraph.estimation.incremental_model as incremental
-
-    real = incremental.gtsam.ISAM2
-
-    class CholeskyFails:
-        def __init__(self, params):
-            self.cholesky = params.getFactorization() == "CHOLESKY"
-            self.isam = real(params)
-
-        def update(self, *args):
-            if self.cholesky:
-                raise RuntimeError("Indeterminate linear system detected while working near variable x0")
-            return self.isam.update(*args)
-
-        def __getattr__(self, name):
-            return getattr(self.isam, name)
-
-    monkeypatch.setattr(incremental.gtsam, "ISAM2", CholeskyFails)
-    feed = _DoorFeed(4, 30.0, 400)
-    est = feed.until(30)  # batch re-solves, selections and iSAM2 updates, all on QR
-    assert all(s.factorization == "QR" for s in est._all_states())
     assert est.estimate().joint_type is JointType.REVOLUTE
-    assert _similarity(est.twist_world(), feed.truth) > 0.95
 
 
-def test_a_rebuild_that_even_qr_cannot_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
-    import screwgraph.estimation.incremental_model as incremental
-
-    est = _DoorFeed(4, 30.0, 400).until(20)
-    state = est._states[JointType.REVOLUTE]
-    before = (state.isam, state.fit, state.n)
-
-    class AlwaysFails:
-        def __init__(self, params):
-            pass
-
-        def update(self, *args):
-            raise RuntimeError("Indeterminate linear system detected while working near variable x0")
-
-    monkeypatch.setattr(incremental.gtsam, "ISAM2", AlwaysFails)
-    with pytest.raises(RuntimeError, match="Indeterminate"):
-        state.reset(state.fit)
-    assert (state.isam, state.fit, state.n) == before
-
-
-def test_the_lagging_model_catches_up_in_steps_of_n_over_100_with_extra_iterations_only_at_the_end():
+def test_every_model_absorbs_every_selected_measurement():
+    """No model lags: after each update every state (and the rigid one) holds every measurement."""
     feed = _DoorFeed(5, 80.0, 2000)
-    est = feed.until(250)
-    lagging = [s for m, s in est._states.items() if m != est._chosen]
-    assert len(lagging) == 1 and lagging[0].n < est.n_measurements - 1  # the premise: it lags
-    state, calls = lagging[0], []
-    add = state.add
-    state.add = lambda trajectory, indices, iterations=None: calls.append((list(indices), iterations)) or add(
-        trajectory, indices, iterations)
-    k = est.n_measurements - 1
-    assert est._catch_up([state], k) and state.n == k + 1
-    step = (k + 1) // 100
-    assert step == 2 and all(len(ix) <= step for ix, _ in calls)
-    assert [j for ix, _ in calls for j in ix] == list(range(calls[0][0][0], k + 1))  # every pending one, in order
-    assert all(it == 0 for _, it in calls[:-1]) and calls[-1][1] == (2 if len(calls[-1][0]) > 1 else 0)
+    for n in (12, 40, 250):
+        est = feed.until(n)
+        assert est._rigid.n == n and all(s.n == n for s in est._all_states())
+        assert est._states[JointType.REVOLUTE].thetas.size == n
+
+
+def test_an_update_evaluates_only_the_new_measurement(monkeypatch):
+    """Constant time: between the geometric re-solves an update evaluates one row per moving model,
+    whatever the number of measurements, and every n / 10 updates all of them; the re-solves grow by half
+    each time. Both keep the mean cost per measurement constant."""
+    from screwgraph.estimation.factors.projected_articulation_factor import ProjectedArticulation
+
+    feed = _DoorFeed(6, 80.0, 2000)
+    est = feed.until(100)
+    rows = []
+    evaluate = ProjectedArticulation.evaluate
+    monkeypatch.setattr(ProjectedArticulation, "evaluate",
+                        lambda self, *args, **kw: rows.append(len(self.p_world)) or evaluate(self, *args, **kw))
+    per_update, resolved_at = [], []
+    while est.n_measurements < 400:
+        rows.clear()
+        resolves = est.batch_resolves
+        n = est.n_measurements
+        feed.until(n + 1)
+        if est.batch_resolves > resolves:
+            resolved_at.append(est.n_measurements)
+        else:
+            per_update.append(list(rows))
+    # One row per moving model; every n / 10 updates also a relinearisation over all n measurements.
+    relinearising = [r for r in per_update if r != [2]]
+    assert all(r[0] == 2 and min(r[1:]) >= 100 for r in relinearising)
+    assert 10 <= len(relinearising) <= 16  # 100 to 400 in steps of n / 10: 10 ln 4 = 14
+    assert len(per_update) - len(relinearising) > 250
+    assert len(resolved_at) in (3, 4)  # 100 to 400 is 1.5^3.4
+    assert all(b >= 1.5 * a for a, b in zip(resolved_at, resolved_at[1:]))
+
+
+def test_the_online_estimate_stays_with_the_batch_fit_of_the_same_measurements():
+    """The marginalised models lose nothing that matters: at 400 measurements, most of them absorbed one by
+    one, the online twist and cost agree with a batch fit of the same measurements."""
+    from screwgraph.estimation.model_fit import fit_joint_model
+
+    feed = _DoorFeed(7, 80.0, 1500)
+    est = feed.until(400)
+    state = est._states[JointType.REVOLUTE]
+    batch = fit_joint_model(JointType.REVOLUTE, est.trajectory(), est.config.estimator, None,
+                            [state.twist_world()])
+    online = est.estimate()
+    assert est.n_measurements - est._last_resolve_n > 50  # the premise: the newest were absorbed, not re-solved
+    assert online.joint_type is JointType.REVOLUTE
+    assert abs(_similarity(online.twist_world, feed.truth) - _similarity(batch.twist_world, feed.truth)) < 0.01
+    # A marginalised measurement keeps the linearisation it arrived with: its cost is that of the batch optimum
+    # to within a few per cent.
+    assert state.fit_now().data_error == pytest.approx(batch.data_error, rel=0.05)

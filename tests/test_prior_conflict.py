@@ -94,9 +94,9 @@ def test_a_state_worse_than_no_motion_is_refitted():
     for k in range(len(trajectory)):
         estimator.add_pose(trajectory.pose(k))
     assert estimator.estimate().joint_type is JointType.REVOLUTE
-    # Put the revolute state far off, as iSAM2 on a wrong branch of the angles: a hinge at right angles.
+    # Put the revolute state far off, as on a wrong branch of the angles: a hinge at right angles.
     wrong = _wrong_hinge_prior(truth).twist_world
-    broken = fit_joint_model(JointType.REVOLUTE, trajectory, EstimatorConfig(noise=NOISE, max_iterations=1), None, [wrong])
+    broken = fit_joint_model(JointType.REVOLUTE, trajectory, EstimatorConfig(noise=NOISE, max_iterations=0), None, [wrong])
     estimator._states[JointType.REVOLUTE].reset(broken)
     estimator._select()
     assert estimator.repairs >= 1

@@ -206,51 +206,9 @@ def test_eliminated_fit_matches_the_full_graph(seed) -> None:
     noise = NOISE_PROFILES["noisy"]
     span = np.deg2rad(10.0) if kind == "door" else 0.04
     traj = measure(truth, np.linspace(0.0, span, (5, 10, 20)[seed % 3]), noise, rng, position_only=seed >= 4)
-    full = estimate_articulation(traj, EstimatorConfig(noise=noise))
+    full = estimate_articulation(traj, EstimatorConfig(noise=noise, angles="variables"))
     eliminated = estimate_articulation(traj, EstimatorConfig(noise=noise, angles="eliminated"))
     assert eliminated.joint_type == full.joint_type
     similarity = [tangent_similarity(e.twist_world, truth.grasp_position, truth.grasp_velocity, span)
                   for e in (full, eliminated)]
     assert abs(similarity[0] - similarity[1]) < 0.01, similarity
-
-
-def test_an_eliminated_fit_handed_to_the_full_graph_sits_at_its_optimum() -> None:
-    """``with_full_graph``: the paper's graph at the eliminated solution costs what the full graph's own fit does."""
-    from screwgraph.estimation.model_fit import fit_joint_model, with_full_graph
-
-    rng = np.random.default_rng(21)
-    truth = sample_door(rng)
-    noise = NOISE_PROFILES["noisy"]
-    traj = measure(truth, np.linspace(0.0, np.deg2rad(30.0), 25), noise, rng)
-    full = fit_joint_model(JointType.REVOLUTE, traj, EstimatorConfig(noise=noise))
-    eliminated = fit_joint_model(JointType.REVOLUTE, traj, EstimatorConfig(noise=noise, angles="eliminated"))
-    handed = with_full_graph(eliminated, traj, EstimatorConfig(noise=noise))
-    assert handed.thetas == pytest.approx(eliminated.thetas)
-    # The part poses are placed at the full graph's optimum to first order: its cost within 0.1 % (a part
-    # pose left on the model's motion costs 1 %, model_sigma_ratio^2, more).
-    assert handed.data_error == pytest.approx(full.data_error, rel=1e-3)
-
-
-@pytest.mark.parametrize("kind", ["door", "drawer"])
-def test_online_estimator_with_eliminated_resolves_follows_the_same_types(kind) -> None:
-    from screwgraph.estimation.online_estimator import OnlineArticulationEstimator, OnlineConfig
-    from screwgraph.synthetic import noisy_pose
-
-    noise = NOISE_PROFILES["noisy"]
-    streams = {}
-    for form in ("variables", "eliminated"):
-        rng = np.random.default_rng(5)
-        truth = sample_door(rng) if kind == "door" else sample_drawer(rng)
-        span = np.pi / 3 if kind == "door" else 0.3
-        est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=noise, angles=form)))
-        types = []
-        for theta in np.linspace(0.0, span, 300):
-            if est.add_pose(noisy_pose(truth.grasp_pose(theta), noise, rng)) and est.n_measurements >= 3:
-                types.append(est.estimate(covariance=False).joint_type)
-        final = est.estimate()
-        streams[form] = (types, tangent_similarity(final.twist_world, truth.grasp_position, truth.grasp_velocity, span))
-    (types_full, sim_full), (types_elim, sim_elim) = streams["variables"], streams["eliminated"]
-    agree = np.mean([a == b for a, b in zip(types_full, types_elim)])
-    assert agree > 0.95, f"the types agree on {agree:.0%} of the updates"
-    assert types_elim[-1] == (JointType.REVOLUTE if kind == "door" else JointType.PRISMATIC)
-    assert abs(sim_full - sim_elim) < 0.01

@@ -93,7 +93,7 @@ def _bench_parser(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (print a table, write JSON)")
     which = p.add_subparsers(dest="bench", required=True)
     be = which.add_parser("estimator", help="online update latency and batch solve time")
-    be.add_argument("--sizes", default="50,200,1000", help="graph sizes (selected measurements)")
+    be.add_argument("--sizes", default="100,1000,10000", help="graph sizes (selected measurements, each at least 50)")
     be.add_argument("--batch-sizes", default="", help="also time batch estimates of this many poses, per graph form "
                     "(e.g. 3,10,20,100,1000); alone unless --online is given too")
     be.add_argument("--online", action="store_true", help="with --batch-sizes: run the online latency table too")

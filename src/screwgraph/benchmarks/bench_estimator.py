@@ -10,11 +10,12 @@ the paper's graph with part poses and angles as variables, and the eliminated on
 (``time.process_time``) and wall time, median over ``--repeats`` calls; each form's type and tangent
 similarity to the true door over the measured arc, so that a speed-up is shown with the answers it gave.
 
-A 90-degree door is streamed (``noisy`` profile, which makes nearly every control-loop pose a
-selected measurement) into the online estimator. For each size N the table reports the median and
-95th percentile wall time of the graph updates for measurements N-20 .. N (so "with N measurements in
-the graph"), and the time of one batch re-solve of all N measurements. Numbers depend on the machine;
-docs/benchmarks.md quotes them with the machine they came from.
+Online (``--sizes``): a 90-degree door is streamed (``noisy`` profile, which makes nearly every control-loop
+pose a selected measurement) into the online estimator. For each size N the table reports the CPU time of
+the updates of measurements N-49 .. N that were not batch re-solves (median, 99th percentile, max), how many
+of those 50 were re-solves, the mean over all N updates (re-solves included: the amortised cost), and the
+time of one batch estimate of all N measurements. Numbers depend on the machine; docs/benchmarks.md quotes
+them with the machine they came from.
 """
 
 from __future__ import annotations
@@ -34,29 +35,34 @@ from screwgraph.estimation.online_estimator import (
 from screwgraph.noise_profile import NOISE_PROFILES
 from screwgraph.synthetic import noisy_pose, sample_door
 
-WINDOW = 20
+WINDOW = 50
 
 
 def bench_online(sizes: list[int], seed: int = 0) -> list[dict]:
+    """Per size N: the online updates of measurements N-WINDOW+1 .. N (median, p99, max; CPU time), how many
+    of them were batch re-solves, the mean over every update so far (the amortised cost) and one batch re-solve."""
     noise = NOISE_PROFILES["noisy"]
     rng = np.random.default_rng(seed)
     truth = sample_door(rng)
     n_max = max(sizes)
     est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=noise)))
+    cpu, resolved = [], []
     for theta in np.linspace(0.0, np.pi / 2, int(n_max * 1.2)):
-        est.add_pose(noisy_pose(truth.grasp_pose(theta), noise, rng))
+        resolves, start = est.batch_resolves, time.process_time()
+        if est.add_pose(noisy_pose(truth.grasp_pose(theta), noise, rng)):
+            cpu.append(time.process_time() - start)
+            resolved.append(est.batch_resolves > resolves)
         if est.n_measurements >= n_max:
             break
-    times = np.array(est.update_times_s)
+    cpu, resolved = np.array(cpu) * 1e3, np.array(resolved)
     rows = []
     for n in sizes:
-        window = times[max(0, n - WINDOW):n] * 1e3
-        rows.append({"n_measurements": n, "update_median_ms": float(np.median(window)),
-                     "update_p95_ms": float(np.percentile(window, 95))})
-    start = time.perf_counter()
-    est.solve_batch()
-    rows[-1]["batch_solve_s"] = time.perf_counter() - start
-    for row in rows[:-1]:
+        window, was = cpu[max(0, n - WINDOW):n], resolved[max(0, n - WINDOW):n]
+        updates = window[~was]
+        rows.append({"n_measurements": n, "update_median_ms": float(np.median(updates)),
+                     "update_p99_ms": float(np.percentile(updates, 99)), "update_max_ms": float(updates.max()),
+                     "resolves_in_window": int(was.sum()), "amortised_mean_ms": float(cpu[:n].mean())})
+    for row in rows:
         row["batch_solve_s"] = _batch_time(est, row["n_measurements"])
     return rows
 
@@ -122,7 +128,7 @@ def _sizes(flag: str, text: str, minimum: int, why: str) -> list[int]:
 
 
 def run_from_args(args) -> int:
-    sizes = _sizes("--sizes", args.sizes, 25, f"the latency window is {WINDOW}")
+    sizes = _sizes("--sizes", args.sizes, WINDOW, f"the latency window is {WINDOW}")
     report = {}
     if args.batch_sizes:
         batch_sizes = _sizes("--batch-sizes", args.batch_sizes, 3, "poses of one door")
@@ -132,11 +138,13 @@ def run_from_args(args) -> int:
     if args.batch_sizes and not args.online:
         return _write(args.out, report)
     rows = bench_online(sizes, args.seed)
-    print("| measurements in graph | update median (ms) | update p95 (ms) | batch solve (s) |")
-    print("|---|---|---|---|")
+    print(f"| measurements | update median (ms) | p99 (ms) | max (ms) | re-solves in the last {WINDOW} | "
+          "amortised mean (ms) | batch estimate (s) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['n_measurements']} | {r['update_median_ms']:.2f} | {r['update_p95_ms']:.2f} | {r['batch_solve_s']:.2f} |")
-    return _write(args.out, {**report, "rows": rows, "target_update_median_ms_at_200": 1.0})
+        print(f"| {r['n_measurements']} | {r['update_median_ms']:.2f} | {r['update_p99_ms']:.2f} | {r['update_max_ms']:.2f} | "
+              f"{r['resolves_in_window']} | {r['amortised_mean_ms']:.2f} | {r['batch_solve_s']:.2f} |")
+    return _write(args.out, {**report, "rows": rows, "targets_ms": {"update_median": 0.1, "update_p99": 1.0}})
 
 
 def _write(path: str, report: dict) -> int:

@@ -35,9 +35,10 @@ class EstimatorConfig:
             prior can be confidently wrong: measured on a campaign flap, a prior 125 deg off with 1 deg
             standard deviations held the revolute fit at 18 times the prior-free cost. None keeps the
             prior whatever the data say.
-        angles: how the graph holds each measurement's part pose and angle: ``"variables"`` (the paper's
-            graph: a Pose3 and an angle per measurement) or ``"eliminated"`` (both eliminated inside one
-            factor of all measurements, ``projected_articulation_factor``; the same fit, issue 12).
+        angles: how the graph holds each measurement's part pose and angle: ``"eliminated"`` (the
+            default: both eliminated inside one factor of all measurements, ``projected_articulation_factor``;
+            the same fit at a fraction of the cost, issue 12) or ``"variables"`` (the paper's graph: a
+            Pose3 and an angle per measurement, kept as the reference).
     """
 
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
@@ -47,7 +48,7 @@ class EstimatorConfig:
     model_sigma_ratio: float = 0.1
     max_iterations: int = 50
     prior_conflict_probability: float | None = 0.999
-    angles: str = "variables"
+    angles: str = "eliminated"
 
     def __post_init__(self):
         if self.type_rule not in TYPE_RULES:

@@ -197,57 +197,9 @@ def _fit_projected(model, trajectory, config, settings, T_world_ref, affordance,
     if result is None:
         raise EstimationError(f"no start of the {model} model converged on {trajectory.source}")
     data_graph = gtsam.NonlinearFactorGraph()
-    data_graph.add(graph.at(0))
+    data_graph.add(graph.at(0))  # the graph is this factor, then the model's own (marginalised_model relies on it)
     return model_fit_from_values(model, settings, len(trajectory), result, data_graph, graph,
                                  thetas=data.angles_at(result, ag.KEY_XI, ag.KEY_REF))
-
-
-def with_full_graph(fit: ModelFit, trajectory: Trajectory, config: EstimatorConfig, prior: TwistPrior | None = None,
-                    ) -> ModelFit:
-    """An eliminated fit re-expressed in the paper's graph, every part pose and angle a variable again.
-
-    The online estimator's iSAM2 needs those variables. They are set where the full graph's optimum puts
-    them, to first order: the angles the fit solved, and each part pose between the model's pose
-    ``M_k = T_world_B Exp(xi theta_k)`` and the measurement, at the weights of the two factors' variances
-    (:func:`_part_pose_between`). The graph's gauge and regulariser are centred on the fit's twist; its
-    affordance factor is the one the fit used. A fit that already has the full graph is returned as it is.
-    """
-    if fit.values is None or fit.values.exists(ag.key_part(0)) or fit.model is JointType.RIGID:
-        return fit
-    settings = config.graph_settings(not trajectory.has_orientation)
-    indices = np.arange(len(trajectory))
-    affordance, _ = _affordance(fit.model, prior, reference_pose_guess(trajectory))
-    data = ag.data_factors(fit.model, settings, trajectory, indices)
-    graph = gtsam.NonlinearFactorGraph(data)
-    graph.push_back(ag.model_factors(fit.model, settings, fit.xi_ref, fit.T_world_ref, affordance))
-    values = gtsam.Values()
-    insert_joint_parameter(values, ag.KEY_XI, fit.model, fit.xi_ref)
-    values.insert(ag.KEY_REF, fit.T_world_ref)
-    pull = _measurement_pull(settings)
-    for k in indices:
-        M_k = ag.predicted_part_pose(fit.T_world_ref, fit.xi_ref, float(fit.thetas[k]))
-        values.insert(ag.key_part(int(k)), _part_pose_between(M_k, trajectory, int(k), pull))
-        if k:
-            values.insert(ag.key_theta(int(k)), float(fit.thetas[k]))
-    return model_fit_from_values(fit.model, settings, len(trajectory), values, data, graph)
-
-
-def _measurement_pull(settings: ag.GraphSettings) -> np.ndarray:
-    """Per tangent axis, the fraction of the way from the model's pose to the measurement where the optimum lies.
-
-    The part pose minimises ``|r_kin|^2 / s_kin^2 + |r_art|^2 / s_art^2``: along each axis it sits at
-    ``s_art^2 / (s_kin^2 + s_art^2)`` of the way to the measurement.
-    """
-    kinematic = np.r_[settings.noise.rotation_sigmas_rad, np.full(3, settings.noise.sigma_position_m)]
-    articulation = np.asarray(settings.articulation_noise().sigmas())
-    return articulation**2 / (kinematic**2 + articulation**2)
-
-
-def _part_pose_between(M_k: gtsam.Pose3, trajectory: Trajectory, k: int, pull: np.ndarray) -> gtsam.Pose3:
-    if not trajectory.has_orientation:
-        p = np.asarray(M_k.translation())
-        return gtsam.Pose3(M_k.rotation(), p + pull[3:] * (trajectory.positions_world[k] - p))
-    return M_k.compose(gtsam.Pose3.Expmap(pull * gtsam.Pose3.Logmap(M_k.between(trajectory.pose(k)))))
 
 
 #: The eliminated graph's starts solved whatever their cost (the rest only if they begin below the best end).
@@ -333,6 +285,9 @@ def fit_rigid(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig(
         raise EstimationError(f"the rigid model did not converge on {trajectory.source}")
     ref_dof = 3 if settings.position_only else 6
     n = len(trajectory)
+    own = gtsam.NonlinearFactorGraph()  # the model's own factors: the gauge prior of position-only data
+    if settings.position_only:
+        own.add(graph.at(graph.size() - 1))
     return ModelFit(JointType.RIGID, result.atPose3(ag.KEY_REF), np.zeros(6), np.zeros(n),
                     float(data.error(result)), ref_dof, ag.data_dimension(settings) * n,
-                    0, ag.data_dimension(settings))
+                    0, ag.data_dimension(settings), graph=own, values=result, data=data)

@@ -106,9 +106,11 @@ class TrialConfig:
             flaps with a vertical bar in the first campaign; with the estimator's default 0.5 deg, the
             trials need several costly re-solves: 30-45 s of CPU instead of 4-8 s).
         max_resolve_measurements: the online estimator's last scheduled batch re-solve (its
-            ``OnlineConfig.max_resolve_measurements``; iSAM2 alone beyond). A batch re-solve costs about
-            0.8 s of CPU at 12 measurements and 10 s at 93 with a prior (mid-2020s x86 core), all of it
-            inside one control cycle here; 20 keeps a trial faster than real time.
+            ``OnlineConfig.max_resolve_measurements``), or None (the default) for re-solves whenever the
+            measurements have grown by half, throughout. The re-solves refresh the linearisation of the
+            measurements the marginalised models absorbed while their estimates still moved; with the
+            eliminated graph one costs tens of milliseconds in a trial (it was seconds with the paper's
+            graph, when this limit was 20).
         encoder_noise_rad: Gaussian noise added to the simulated encoders.
         controller: the opening controller's settings (stiffness, speeds, limits).
         frame_rate_hz: how often ``on_frame`` is called.
@@ -143,7 +145,7 @@ class TrialConfig:
     prior_sigma: float = DEFAULT_PRIOR_SIGMA
     measurement_noise: MeasurementNoise = field(
         default_factory=lambda: MeasurementNoise(1e-3, np.deg2rad([30.0, 30.0, 5.0])))
-    max_resolve_measurements: int = 20
+    max_resolve_measurements: int | None = None
     encoder_noise_rad: float = 0.0
     controller: OpeningConfig = field(default_factory=OpeningConfig)
     frame_rate_hz: float = 25.0
@@ -191,9 +193,10 @@ class TrialConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise InputError(f"TrialConfig.{name} must be a positive number, got {value!r}")
-        if isinstance(self.max_resolve_measurements, bool) or not isinstance(self.max_resolve_measurements, int) \
-                or self.max_resolve_measurements < 3:
-            raise InputError(f"TrialConfig.max_resolve_measurements must be an integer >= 3, got "
+        if self.max_resolve_measurements is not None and (
+                isinstance(self.max_resolve_measurements, bool) or not isinstance(self.max_resolve_measurements, int)
+                or self.max_resolve_measurements < 3):
+            raise InputError(f"TrialConfig.max_resolve_measurements must be an integer >= 3 or None, got "
                              f"{self.max_resolve_measurements!r}")
         if not 0.0 < self.target_travel_fraction <= 1.0:
             raise InputError(f"TrialConfig.target_travel_fraction must be in (0, 1], got {self.target_travel_fraction!r}")

@@ -77,6 +77,8 @@ class ProjectedArticulation:
         self.thetas = np.asarray(thetas, dtype=float).copy()
         self.thetas[0] = 0.0
         self.obs_dim = sigmas.size
+        #: Whether row 0 is measurement 0, whose angle is fixed at zero (False for :meth:`rows`).
+        self.first_fixed = True
         self._last = None  # (the arguments, the result) of the latest angle solve
 
     def __len__(self) -> int:
@@ -90,9 +92,24 @@ class ProjectedArticulation:
         other._last = None
         return other
 
+    def rows(self, p_world: np.ndarray, R_z_world: np.ndarray | None, thetas: np.ndarray) -> "ProjectedArticulation":
+        """Measurements of the same kind and noise as these (``p_world`` (S, 3), the transposed measured
+        rotations ``R_z_world`` (S, 3, 3) or None), none with a fixed angle: the online estimator evaluates one
+        new measurement under S states at once, each row with its own twist and ``T_world_B``."""
+        other = copy.copy(self)
+        other.p_world, other.R_z_world = p_world, R_z_world
+        other.thetas = np.asarray(thetas, dtype=float).copy()
+        other.first_fixed = False
+        other._last = None
+        return other
+
     # -- the residual of every measurement at given angles ------------------------------------------------
     def _whitened(self, xi, R_B, t_B, thetas):
-        """``w`` (N, d) and ``j = dw/d theta`` (N, d) at ``thetas``, and what the Jacobians reuse."""
+        """``w`` (N, d) and ``j = dw/d theta`` (N, d) at ``thetas``, and what the Jacobians reuse.
+
+        ``xi`` (6,) and ``T_world_B`` (``R_B`` (3, 3), ``t_B`` (3,)) are shared by every row, or given per row
+        ((N, 6), (N, 3, 3), (N, 3)).
+        """
         u = thetas[:, None] * xi
         R_u, t_u = lb.se3_exp(u)
         R_M, t_M = lb.se3_compose(R_B, t_B, R_u, t_u)
@@ -105,7 +122,8 @@ class ProjectedArticulation:
             t_E = np.einsum("nij,nj->ni", self.R_z_world, t_M - self.p_world)
             r, d_eta = lb.se3_log_and_right_jacobian_inverse(R_E, t_E)
         d_eta = d_eta * self.inv_sigma[None, :, None]
-        return r * self.inv_sigma, d_eta @ xi, (u, R_u, t_u, d_eta)
+        j = d_eta @ xi if xi.ndim == 1 else np.einsum("nde,ne->nd", d_eta, xi)
+        return r * self.inv_sigma, j, (u, R_u, t_u, d_eta)
 
     def _jacobians(self, thetas, cache):
         """``dw/d xi`` and ``dw/d delta_B`` (N, d, 6) at fixed angles."""
@@ -124,7 +142,7 @@ class ProjectedArticulation:
         if self._last is not None and self._last[0] == key:
             return self._last[1]  # the solver linearises where it has just evaluated the error
         thetas = self.thetas.copy()
-        max_step = MAX_ANGLE_STEP / max(float(np.linalg.norm(xi)), 1e-12)
+        max_step = MAX_ANGLE_STEP / np.maximum(lb.norm(xi), 1e-12)
         for _ in range(ANGLE_ITERATIONS):
             w, j, cache = self._whitened(xi, R_B, t_B, thetas)
             jj = np.einsum("nd,nd->n", j, j)
@@ -132,11 +150,13 @@ class ProjectedArticulation:
             ok = jj > 1e-300
             jj_safe = np.where(ok, jj, 1.0)
             decrease = np.where(ok, 0.5 * jw * jw / jj_safe, 0.0)
-            decrease[0] = 0.0
+            if self.first_fixed:
+                decrease[0] = 0.0
             if np.all(decrease < ANGLE_TOLERANCE + ANGLE_RELATIVE_TOLERANCE * np.einsum("nd,nd->n", w, w)):
                 break
             step = np.clip(np.where(ok, -jw / jj_safe, 0.0), -max_step, max_step)
-            step[0] = 0.0
+            if self.first_fixed:
+                step[0] = 0.0
             thetas = thetas + step
         else:
             w, j, cache = self._whitened(xi, R_B, t_B, thetas)  # the evaluation belongs to the angles returned
@@ -156,7 +176,8 @@ class ProjectedArticulation:
         if jacobians:
             d_xi, d_B = self._jacobians(thetas, cache)
             jj = np.einsum("nd,nd->n", j, j)
-            jj[0] = 0.0  # theta_0 is not a variable: nothing to project out
+            if self.first_fixed:
+                jj[0] = 0.0  # theta_0 is not a variable: nothing to project out
             ok = jj > 1e-300
             j_hat = np.where(ok[:, None], j, 0.0) / np.sqrt(np.where(ok, jj, 1.0))[:, None]
             d_xi = d_xi - j_hat[:, :, None] * np.einsum("nd,nde->ne", j_hat, d_xi)[:, None, :]
