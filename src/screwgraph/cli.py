@@ -98,6 +98,9 @@ def _bench_parser(sub) -> None:
                     "(e.g. 3,10,20,100,1000); alone unless --online is given too")
     be.add_argument("--online", action="store_true", help="with --batch-sizes: run the online latency table too")
     be.add_argument("--repeats", type=int, default=5, help="batch calls per size and form (median; 1 above 100 poses)")
+    be.add_argument("--ripl-python", default=None,
+                    help="with --batch-sizes: an interpreter with ripl-articulation, run on the same poses "
+                         "(default: $SCREWGRAPH_RIPL_PYTHON if set; see screwgraph.benchmarks.ripl_peer)")
     be.add_argument("--out", default="results/bench-estimator.json")
     be.add_argument("--seed", type=int, default=0)
     bs = which.add_parser("sim", help="closed-loop simulation speed (real-time factor) on one core")

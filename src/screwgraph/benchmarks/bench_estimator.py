@@ -4,7 +4,8 @@ Usage:
     screwgraph bench estimator --sizes 50,200,1000 --out results/bench-estimator.json
     screwgraph bench estimator --batch-sizes 3,10,20,100,1000 --out results/bench-estimator.json
 
-Batch per call (``--batch-sizes``): ``estimate_articulation`` on N noisy poses (``noisy`` profile) of one
+Batch per call (``--batch-sizes``; ``--ripl-python`` adds the authors' ripl-articulation on the same poses,
+see ``ripl_peer``): ``estimate_articulation`` on N noisy poses (``noisy`` profile) of one
 door over 20 degrees, in-process (start-up paid once), for each form of the graph (``EstimatorConfig.angles``:
 the paper's graph with part poses and angles as variables, and the eliminated one of issue 12). CPU time
 (``time.process_time``) and wall time, median over ``--repeats`` calls; each form's type and tangent
@@ -75,19 +76,23 @@ def _batch_time(est: OnlineArticulationEstimator, n: int) -> float:
     return time.perf_counter() - start
 
 
-def bench_batch(sizes: list[int], repeats: int = 5, seed: int = 0, forms=("variables", "eliminated")) -> list[dict]:
-    """One row per size: per form the median CPU and wall ms of a batch estimate, its type and similarity."""
+def bench_batch(sizes: list[int], repeats: int = 5, seed: int = 0, forms=("variables", "eliminated"),
+                ripl_python: str | None = None) -> list[dict]:
+    """One row per size: per form the median CPU and wall ms of a batch estimate, its type and similarity;
+    with ``ripl_python``, also ripl's on the same poses (``ripl_peer``; CPU only, wall time is not comparable
+    across the two processes)."""
     from screwgraph.estimation.batch_estimator import estimate_articulation
     from screwgraph.metrics import tangent_similarity
     from screwgraph.synthetic import measure
 
     noise = NOISE_PROFILES["noisy"]
-    rows = []
+    rows, problems = [], []
     for n in sizes:
         rng = np.random.default_rng([seed, n])
         truth = sample_door(rng)
         span = np.deg2rad(20.0)
         trajectory = measure(truth, np.linspace(0.0, span, n), noise, rng)
+        problems.append((trajectory, truth, span))
         row = {"poses": n}
         for form in forms:
             config = EstimatorConfig(noise=noise, angles=form)
@@ -102,6 +107,16 @@ def bench_batch(sizes: list[int], repeats: int = 5, seed: int = 0, forms=("varia
                          "similarity_to_truth": tangent_similarity(estimate.twist_world, truth.grasp_position,
                                                                    truth.grasp_velocity, span)}
         rows.append(row)
+    if ripl_python is not None:
+        from screwgraph.benchmarks.ripl_peer import run_ripl
+        from screwgraph.screw import paper_joint_type
+
+        answers = run_ripl(ripl_python, [t for t, _, _ in problems], max(1, repeats))
+        for row, answer, (_, truth, span) in zip(rows, answers, problems):
+            row["ripl"] = {"cpu_ms": answer["cpu_ms"], "wall_ms": None,
+                           "joint_type": paper_joint_type(answer["twist_world"]).value,
+                           "similarity_to_truth": tangent_similarity(answer["twist_world"], truth.grasp_position,
+                                                                     truth.grasp_velocity, span)}
     return rows
 
 
@@ -110,10 +125,15 @@ def _print_batch(rows: list[dict], forms) -> None:
     print(f"| poses | {head} | CPU ratio |")
     print("|---" * (2 + 3 * len(forms)) + "|")
     for r in rows:
-        cells = " | ".join(f"{r[f]['cpu_ms']:.1f} | {r[f]['wall_ms']:.1f} | {r[f]['joint_type']}, {r[f]['similarity_to_truth']:.3f}"
+        cells = " | ".join(f"{r[f]['cpu_ms']:.1f} | {_ms(r[f]['wall_ms'])} | {r[f]['joint_type']}, {r[f]['similarity_to_truth']:.3f}"
                            for f in forms)
         ratio = r[forms[0]]["cpu_ms"] / r[forms[-1]]["cpu_ms"]
         print(f"| {r['poses']} | {cells} | {ratio:.1f} |")
+    print("(CPU ratio: the first form's over the last's)")
+
+
+def _ms(value) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
 
 
 def _sizes(flag: str, text: str, minimum: int, why: str) -> list[int]:
@@ -132,8 +152,11 @@ def run_from_args(args) -> int:
     report = {}
     if args.batch_sizes:
         batch_sizes = _sizes("--batch-sizes", args.batch_sizes, 3, "poses of one door")
-        forms = ("variables", "eliminated")
-        report["batch"] = bench_batch(batch_sizes, args.repeats, args.seed, forms)
+        from screwgraph.benchmarks.ripl_peer import ripl_python
+
+        python = ripl_python(args.ripl_python)
+        report["batch"] = bench_batch(batch_sizes, args.repeats, args.seed, ("variables", "eliminated"), python)
+        forms = ("ripl", "variables", "eliminated") if python else ("variables", "eliminated")
         _print_batch(report["batch"], forms)
     if args.batch_sizes and not args.online:
         return _write(args.out, report)

@@ -11,7 +11,7 @@ two moving ones, used only to choose the type) is a ``marginalised_model``: its 
 joint parameters and ``T_world_B``, the angles of old measurements marginalised. Each selected measurement is
 evaluated under every moving model in one stacked call (``measurement_rows``), absorbed, and followed by one
 Gauss-Newton step per model; then the type is re-selected (by the configured rule, curvature evidence by
-default). No model lags and none catches up. While the graph is small, and whenever it has grown by
+default; every n / 50 measurements once n > 50). No model lags and none catches up. While the graph is small, and whenever it has grown by
 ``resolve_growth`` since the last time (up to ``max_resolve_measurements``), every model is re-solved in
 batch (the eliminated graph, from the closed-form starts and the current estimates) and restarted from that
 solution: the early, short-arc estimates are the ones most likely to sit in a poor local minimum, and the
@@ -46,6 +46,9 @@ from screwgraph.trajectory import Trajectory
 
 #: Every moving model is relinearised at all measurements every max(this, n / 10) measurements.
 RELINEARISE_EVERY = 10
+#: The type is re-selected every max(1, n / this) measurements (and after every relinearisation and
+#: re-solve): the evidence changes by O(1/n) per measurement, and a selection costs more than an update.
+SELECTION_DIVISOR = 50
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,8 @@ class OnlineArticulationEstimator:
         self.relinearisations = 0
         self._estimate: ArticulationEstimate | None = None
         self._chosen = JointType.RIGID
+        self._since_selection = 0
+        self._stale = False  # the models moved since the last selection: estimate() refreshes the twist
         self._prior_rejected: set[JointType] = set()
         #: Wall-clock seconds of each graph update (selected measurements only), for benchmarks.
         self.update_times_s: list[float] = []
@@ -168,9 +173,14 @@ class OnlineArticulationEstimator:
         if not self._rigid.absorb_factor(self._rigid_factor(p, q_xyzw)):
             return False
         n = self.n_measurements
+        self._since_selection += 1
         if n - self._last_relinearised_n >= max(RELINEARISE_EVERY, n // 10):
             self._relinearise()
-        self._select()
+            self._select()
+        elif self._since_selection >= max(1, n // SELECTION_DIVISOR):
+            self._select()
+        else:
+            self._stale = True
         return True
 
     def _relinearise(self) -> None:
@@ -238,6 +248,8 @@ class OnlineArticulationEstimator:
                                             twist_prior=self.prior)
         self._prior_rejected = {JointType(name) for name in self._estimate.diagnostics.get("prior_rejected", {})}
         self._chosen = self._estimate.joint_type
+        self._since_selection = 0
+        self._stale = False
 
     def _current_fits(self, states: dict[JointType, MarginalisedModel], rigid, repair: bool) -> dict:
         """Each state's fit now; with ``repair`` (prior-free states), one worse than no motion is refitted.
@@ -269,6 +281,16 @@ class OnlineArticulationEstimator:
         """The model's state whose twist is reported: the prior-free twin where the data contradict the prior."""
         return self._ml_states[model] if model in self._prior_rejected else self._states[model]
 
+    def _refresh_estimate(self) -> None:
+        """The chosen model's latest twist, without re-running the type selection."""
+        self._stale = False
+        if self._chosen == JointType.RIGID:
+            return
+        fit = self._reported_state(self._chosen).fit_now(with_error=False)
+        self._estimate = estimate_from_fits({self._chosen: fit}, self._first_position, "fixed",
+                                            None, covariance=False, probabilities=self._estimate.type_probabilities,
+                                            diagnostics=self._estimate.diagnostics)
+
     def twist_world(self) -> np.ndarray | None:
         """The latest normalised spatial twist of the selected model (cheap: for a control loop)."""
         if self._estimate is None:
@@ -283,6 +305,8 @@ class OnlineArticulationEstimator:
         """The latest estimate (None before 3 measurements), with the marginal covariance of the twist."""
         if self._estimate is None:
             return None
+        if self._stale:
+            self._refresh_estimate()
         if not covariance or self._estimate.joint_type is JointType.RIGID:
             return self._estimate
         state = self._reported_state(self._estimate.joint_type)

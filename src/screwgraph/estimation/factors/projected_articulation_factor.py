@@ -51,6 +51,10 @@ ANGLE_ITERATIONS = 12
 #: prismatic model, converges only linearly and needs no more digits than the comparison of models uses).
 ANGLE_TOLERANCE = 1e-18
 ANGLE_RELATIVE_TOLERANCE = 1e-14
+#: The same for one new measurement of the online estimator (:meth:`ProjectedArticulation.rows`): a cost
+#: within 1e-9 of its minimum is absorbed as it is (the type choice compares costs to about 0.1), which
+#: saves the third evaluation that the tighter tolerance takes after a warm-started step.
+ROW_ANGLE_TOLERANCE = 1e-9
 #: The largest angle step, in units of ``1 / |xi|`` (half a radian about a hinge, 0.5 m along a slide).
 MAX_ANGLE_STEP = 0.5
 
@@ -79,6 +83,8 @@ class ProjectedArticulation:
         self.obs_dim = sigmas.size
         #: Whether row 0 is measurement 0, whose angle is fixed at zero (False for :meth:`rows`).
         self.first_fixed = True
+        #: The angles' absolute tolerance (see ``ANGLE_TOLERANCE``; :meth:`rows` use ``ROW_ANGLE_TOLERANCE``).
+        self.angle_tolerance = ANGLE_TOLERANCE
         self._last = None  # (the arguments, the result) of the latest angle solve
 
     def __len__(self) -> int:
@@ -100,6 +106,7 @@ class ProjectedArticulation:
         other.p_world, other.R_z_world = p_world, R_z_world
         other.thetas = np.asarray(thetas, dtype=float).copy()
         other.first_fixed = False
+        other.angle_tolerance = ROW_ANGLE_TOLERANCE
         other._last = None
         return other
 
@@ -152,7 +159,7 @@ class ProjectedArticulation:
             decrease = np.where(ok, 0.5 * jw * jw / jj_safe, 0.0)
             if self.first_fixed:
                 decrease[0] = 0.0
-            if np.all(decrease < ANGLE_TOLERANCE + ANGLE_RELATIVE_TOLERANCE * np.einsum("nd,nd->n", w, w)):
+            if np.all(decrease < self.angle_tolerance + ANGLE_RELATIVE_TOLERANCE * np.einsum("nd,nd->n", w, w)):
                 break
             step = np.clip(np.where(ok, -jw / jj_safe, 0.0), -max_step, max_step)
             if self.first_fixed:
