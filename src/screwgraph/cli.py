@@ -107,6 +107,10 @@ def _bench_parser(sub) -> None:
     bs.add_argument("--prior", choices=("none", "wrong", "truth", "noisy"), default="none")
     bs.add_argument("--seed", type=int, default=0)
     bs.add_argument("--out", default="results/bench-sim.json")
+    bc = which.add_parser("cycle", help="the 1 kHz control cycle (FK, estimate, IK), estimator in the loop or beside it")
+    bc.add_argument("--seconds", type=float, default=5.0, help="seconds of cycles per estimator placement")
+    bc.add_argument("--rate-hz", type=float, default=1000.0, help="control rate (the iiwa's FRI: 1000)")
+    bc.add_argument("--out", default="results/bench-cycle.json")
     br = which.add_parser("reach", help="which front-facing handles the arm grasps, by height and distance")
     br.add_argument("--base-heights", default="0,0.3,0.5", help="heights of the arm's base above the floor (m)")
     br.add_argument("--out", default="results/bench-reach.json")
@@ -244,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
                 from screwgraph.benchmarks.bench_vision import run_from_args as bench
             elif args.bench == "reach":
                 from screwgraph.benchmarks.bench_reach import run_from_args as bench
+            elif args.bench == "cycle":
+                from screwgraph.benchmarks.bench_cycle import run_from_args as bench
             else:
                 from screwgraph.benchmarks.bench_estimator import run_from_args as bench
             return bench(args)

@@ -65,7 +65,8 @@ def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, con
     ``fits`` maps ``rigid``, ``revolute`` and ``prismatic`` to maximum-likelihood fits (no affordance
     prior: a prior that pulls one fit away from the data must not count against that model). A revolute
     ``twist_prior`` (a ``TwistPrior``) replaces the hinge-radius prior by the curvature it predicts at
-    ``first_position``, so the data confirm or refute the guess.
+    ``first_position``, so the data confirm or refute the guess, except with ``guess_wrong_probability``
+    (the guess is of another hinge: the hinge-radius prior again).
     """
     moving_or_not = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
     p_rigid = type_probabilities({m: fits[m].bic for m in moving_or_not}, type_prior)[JointType.RIGID]
@@ -82,11 +83,15 @@ def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, con
         travel = fits[JointType.PRISMATIC].twist_world[3:] / np.linalg.norm(fits[JointType.PRISMATIC].twist_world[3:])
         p0 = np.asarray(first_position, dtype=float)
         c_hat = curvature_vector(fits[JointType.REVOLUTE].twist_world, p0, travel)
+        log_bf = log_bayes_factor_revolute(likelihood_ratio, float(np.linalg.norm(c_hat)), sigma_c, config)
         if twist_prior is not None and twist_prior.joint_type is JointType.REVOLUTE:
+            # The guess says where the hinge is, unless it is wrong (config.guess_wrong_probability): then the
+            # hinge-radius prior holds.
             c_prior, sigma_prior = _prior_curvature(twist_prior, p0, travel)
-            log_bf = log_bayes_factor_given_prior(likelihood_ratio, c_hat, sigma_c, c_prior, sigma_prior)
-        else:
-            log_bf = log_bayes_factor_revolute(likelihood_ratio, float(np.linalg.norm(c_hat)), sigma_c, config)
+            w = config.guess_wrong_probability
+            log_bf = float(np.logaddexp(np.log1p(-w) + log_bayes_factor_given_prior(likelihood_ratio, c_hat, sigma_c,
+                                                                                  c_prior, sigma_prior),
+                                        np.log(w) + log_bf))
     p_rev_moving = revolute_probability(log_bf, config, prior_revolute)
     probs = {JointType.RIGID: p_rigid, JointType.REVOLUTE: (1.0 - p_rigid) * p_rev_moving,
              JointType.PRISMATIC: (1.0 - p_rigid) * (1.0 - p_rev_moving)}

@@ -149,6 +149,17 @@ class OnlineArticulationEstimator:
             return False
         return self._add(p, t)
 
+    def add_measurement(self, p_world, t: float | None = None, q_xyzw=None) -> None:
+        """Add a measurement that was selected elsewhere (``BackgroundEstimator`` selects in the control
+        loop's process): position ``p_world`` and, unless position-only, the unit quaternion ``q_xyzw``."""
+        p = np.asarray(p_world, dtype=float).reshape(3)
+        if (q_xyzw is None) != self.position_only:
+            raise InputError("a measurement has a quaternion exactly when the estimator expects full poses")
+        q = (0.0, 0.0, 0.0, 1.0) if q_xyzw is None else tuple(float(v) for v in q_xyzw)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-6):
+            raise InputError(f"a measurement needs a finite position and a unit quaternion; got {p}, {q}")
+        self._add(p, t, q)
+
     def _add(self, p: np.ndarray, t: float | None, q_xyzw=(0.0, 0.0, 0.0, 1.0)) -> bool:
         start = time.perf_counter()
         if self._n == self._buffer.shape[0]:

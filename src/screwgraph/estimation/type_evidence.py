@@ -53,6 +53,13 @@ class TypeEvidenceConfig:
             0.5 m radius over 0.4 m of travel).
         rigid_probability: report ``rigid`` only when nothing moved with at least this probability (BIC);
             calling a part that moved a few millimetres rigid throws away the motion, the costlier mistake.
+        guess_wrong_probability: how often a revolute first guess (the affordance prior) puts the hinge
+            somewhere else. The curvature it predicts is then not the hinge's; the evidence mixes the guess's
+            curvature with the hinge-radius prior at this weight (``select_by_evidence``). Without it, a
+            guess with the hinge on the wrong edge outweighed the data: measured on a campaign top flap
+            (seed 18, #68), a guessed curvature of -1.75 /m (sigma 0.07) against 4.3 /m fitted made the
+            log Bayes factor -372 despite a likelihood ratio of 1084 for the hinge, and the flap, typed
+            prismatic, stopped at 41 of 60 deg.
     """
 
     radius_min_m: float = 0.1
@@ -61,8 +68,11 @@ class TypeEvidenceConfig:
     loss_door_as_drawer: float = float(1.0 - 2.0 / np.pi)
     loss_drawer_as_door: float = 0.1
     rigid_probability: float = 0.9
+    guess_wrong_probability: float = 0.1
 
     def __post_init__(self):
+        if not 0.0 < self.guess_wrong_probability < 1.0:
+            raise InputError(f"guess_wrong_probability must lie strictly between 0 and 1; got {self.guess_wrong_probability}")
         if not 0.0 < self.radius_min_m < self.radius_max_m:
             raise InputError(f"need 0 < radius_min_m < radius_max_m; got {self.radius_min_m}, {self.radius_max_m}")
         if not 0.0 < self.prior_revolute < 1.0:
