@@ -11,6 +11,7 @@ set point. There is no physics: the arm follows whatever twist it reads, and the
 commanded, which is what the loop's timing needs. Cycles are paced to ``--rate-hz`` by waiting for the next
 tick. Per estimator placement (``inline``: ``OnlineArticulationEstimator`` in the loop, as the simulated
 trials run it; ``background``: ``BackgroundEstimator``, its worker process beside the loop) the table gives
+(``none``: no estimator, the true hinge every cycle: FK and IK alone)
 the work per cycle (FK + offering the pose + reading the estimate + IK; the wait excluded): median, 99th
 percentile, max, and the cycles whose work overran the period. The iiwa's FRI interface runs at 1 kHz.
 """
@@ -26,7 +27,7 @@ import numpy as np
 
 from screwgraph.errors import InputError
 
-PLACEMENTS = ("inline", "background")
+PLACEMENTS = ("none", "inline", "background")
 #: The door's opening speed about its hinge (rad/s) and the hinge's offset from the TCP at home (m, base frame).
 OPENING_SPEED_RAD_S = 0.3
 HINGE_OFFSET_M = (0.0, -0.45, 0.0)
@@ -47,7 +48,8 @@ def run_cycles(placement: str, seconds: float, rate_hz: float) -> dict:
     hinge = T0[:3, 3] + np.asarray(HINGE_OFFSET_M)
     axis = np.array([0.0, 0.0, 1.0])
     truth = np.r_[axis, -np.cross(axis, hinge)]
-    estimator = BackgroundEstimator() if placement == "background" else OnlineArticulationEstimator()
+    estimator = BackgroundEstimator() if placement == "background" else OnlineArticulationEstimator() \
+        if placement == "inline" else None
     period = 1.0 / rate_hz
     work = []
     try:
@@ -55,8 +57,10 @@ def run_cycles(placement: str, seconds: float, rate_hz: float) -> dict:
         for _ in range(int(seconds * rate_hz)):
             start = time.perf_counter()
             T = kinematics.T_world_grasp(q)
-            estimator.add_pose(gtsam.Pose3(T))
-            xi = estimator.twist_world()
+            xi = None
+            if estimator is not None:
+                estimator.add_pose(gtsam.Pose3(T))
+                xi = estimator.twist_world()
             if xi is None or not np.any(xi):
                 xi = truth
             q = ik.step(q, exp_twist(xi, OPENING_SPEED_RAD_S * period).matrix() @ T, period)
@@ -64,7 +68,7 @@ def run_cycles(placement: str, seconds: float, rate_hz: float) -> dict:
             next_tick += period
             while time.perf_counter() < next_tick:
                 pass
-        n = estimator.n_measurements
+        n = 0 if estimator is None else estimator.n_measurements
     finally:
         if placement == "background":
             estimator.close()
