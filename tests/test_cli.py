@@ -86,3 +86,18 @@ def test_bench_times_both_graph_forms_on_the_same_poses(tmp_path, capsys):
             assert row[form]["cpu_ms"] > 0.0 and row[form]["joint_type"] == "revolute"
             assert row[form]["similarity_to_truth"] > 0.99
     assert "| poses |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("flag", ["--seconds", "--rate-hz"])
+def test_bench_cycle_rejects_a_non_positive_duration_or_rate(capsys, flag):
+    assert main(["bench", "cycle", flag, "0"]) == 2
+    assert flag in capsys.readouterr().err
+
+
+def test_bench_cycle_writes_its_three_rows(tmp_path, capsys):
+    out = tmp_path / "cycle.json"
+    assert main(["bench", "cycle", "--seconds", "0.3", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["placement"] for r in rows] == ["none", "inline", "background"]
+    assert rows[0]["measurements"] == 0 and rows[1]["measurements"] > 3 and rows[2]["measurements"] > 3
+    assert all(r["cycles"] == 300 and r["work_max_ms"] >= r["work_median_ms"] > 0.0 for r in rows)

@@ -29,6 +29,7 @@ __version__ = "0.1.0"
 _PUBLIC = {
     "OnlineArticulationEstimator": "screwgraph.estimation.online_estimator",
     "OnlineConfig": "screwgraph.estimation.online_estimator",
+    "BackgroundEstimator": "screwgraph.estimation.background_estimator",
     "estimate_articulation": "screwgraph.estimation.batch_estimator",
     "EstimatorConfig": "screwgraph.estimation.estimator_config",
     "ArticulationEstimate": "screwgraph.estimation.articulation_estimate",
@@ -49,6 +50,7 @@ __all__ = [
     "MeasurementNoise",
     "OnlineArticulationEstimator",
     "OnlineConfig",
+    "BackgroundEstimator",
     "ScrewgraphError",
     "Trajectory",
     "TwistPrior",

@@ -91,9 +91,11 @@ class OpeningConfig:
             estimate predicts is computed; above ``mismatch_rms_m`` at two checks in a row, the estimate
             no longer explains the motion, and the controller asks the estimator for a batch re-solve
             (``solve_batch``), at most each time the number of measurements has grown by half and not
-            beyond ``max_forced_resolve_measurements`` (a re-solve costs about 0.1 s of CPU per
-            measurement with a prior). (The online estimator's last
-            scheduled re-solve is early, at 20 measurements in the trials; after it, a model chosen on a
+            beyond ``max_forced_resolve_measurements``. It was built for the online estimator before issue 12
+            (iSAM2 per model, only the chosen one updated, re-solves stopped at 20 measurements), and fired 6
+            times in the 100 trials of campaign seed 18 with the marginalised models; whether it still
+            changes an outcome is not measured. (With the iSAM2 estimator, after the last
+            scheduled re-solve a model chosen on a
             short arc can stay chosen while the other model's iSAM2 sits in a poor minimum: a
             prismatic estimate then follows the chord of a door's arc. Measured on a top flap with the
             wrong prior: the revolute model's iSAM2 had put new angles on the wrong branch, its data
