@@ -101,3 +101,8 @@ def test_bench_cycle_writes_its_three_rows(tmp_path, capsys):
     assert [r["placement"] for r in rows] == ["none", "inline", "background"]
     assert rows[0]["measurements"] == 0 and rows[1]["measurements"] > 3 and rows[2]["measurements"] > 3
     assert all(r["cycles"] == 300 and r["work_max_ms"] >= r["work_median_ms"] > 0.0 for r in rows)
+
+
+def test_hand_guiding_rejects_no_workers(capsys):
+    assert main(["experiment", "hand-guiding", "--trials", "1", "--workers", "0", "--no-real"]) == 2
+    assert "--workers" in capsys.readouterr().err

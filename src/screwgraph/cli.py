@@ -60,6 +60,8 @@ def _experiment_parser(sub) -> None:
     hg.add_argument("--out", default="results/hand-guiding", help="folder for JSON, Markdown and PNG")
     hg.add_argument("--no-real", action="store_true", help="skip the study on ../shared/data/real")
     hg.add_argument("--real-dir", default=None, help="folder of the real recordings (default ../shared/data/real)")
+    hg.add_argument("--workers", type=int, default=2,
+                    help="processes that score the trajectories (default 2; the results do not depend on it)")
     fs = which.add_parser("full-system", help="the robot opens look-alike fronts from a starting guess (paper Sec. V-C)")
     fs.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     from screwgraph.control.prior_source import PRIOR_SOURCES

@@ -53,6 +53,20 @@ def estimate_articulation(
     count against its model); ``type_prior`` (joint type -> probability) weighs that choice. Raises
     InputError for unusable data and EstimationError when no model could be fitted.
     """
+    fits, report = fit_models(trajectory, config, prior)
+    return estimate_from_fits(fits, trajectory.positions_world[0], config.type_rule, type_prior,
+                              config=config, has_orientation=trajectory.has_orientation, report_fits=report,
+                              twist_prior=prior)
+
+
+def fit_models(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig(),
+               prior: TwistPrior | None = None) -> tuple[dict[JointType, ModelFit], dict[JointType, ModelFit]]:
+    """The fits ``estimate_articulation`` chooses among: rigid and, per the type rule, revolute and prismatic
+    (``evidence`` and ``bic`` share them) or the paper's screw; without the prior, and (second dict) with it.
+
+    ``estimate_from_fits`` turns them into an estimate under any rule that uses the same models, so comparing
+    the ``evidence`` and ``bic`` rules on one trajectory needs one set of fits.
+    """
     check_trajectory(trajectory)
     fits = {JointType.RIGID: fit_rigid(trajectory, config)}
     starts = candidate_twists_world(trajectory)
@@ -63,9 +77,7 @@ def estimate_articulation(
     if prior is not None:
         for model in models:
             report[model] = fit_joint_model(model, trajectory, config, prior, starts + [fits[model].twist_world])
-    return estimate_from_fits(fits, trajectory.positions_world[0], config.type_rule, type_prior,
-                              config=config, has_orientation=trajectory.has_orientation, report_fits=report,
-                              twist_prior=prior)
+    return fits, report
 
 
 def drop_contradicted_prior(fits: dict[JointType, ModelFit], report_fits: dict[JointType, ModelFit],

@@ -16,8 +16,10 @@ shortcut ``Log(T_0^-1 T_last)`` and a Sturm-style circle/line fit. Writes ``resu
 from __future__ import annotations
 
 import json
+import multiprocessing
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from screwgraph.errors import ScrewgraphError
@@ -33,11 +35,21 @@ def run_from_args(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     progress = lambda msg: print(f"[{time.perf_counter() - start:7.1f} s] {msg}", file=sys.stderr, flush=True)  # noqa: E731
+    workers = getattr(args, "workers", 1)
+    if workers < 1:
+        raise ScrewgraphError(f"--workers must be at least 1; got {workers}")
     results = {"config": {"trials": args.trials, "seed": args.seed, "windows_deg": list(scoring.WINDOWS_DEG),
-                          "window_measurements": scoring.WINDOW_MEASUREMENTS, "n_study": list(scoring.N_STUDY)},
-               "synthetic": synthetic_study(args.trials, args.seed, progress)}
-    if not args.no_real:
-        results["real"] = hand_guiding_real.real_study(args.real_dir, progress)
+                          "window_measurements": scoring.WINDOW_MEASUREMENTS, "n_study": list(scoring.N_STUDY)}}
+    # The trajectories are drawn in this process, the scoring runs on the workers: the same results for any
+    # number of them. ``spawn``: the workers import the estimator afresh (see campaign.py for the same rule).
+    pool = None if workers == 1 else ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        results["synthetic"] = synthetic_study(args.trials, args.seed, progress, pool)
+        if not args.no_real:
+            results["real"] = hand_guiding_real.real_study(args.real_dir, progress, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     results["wall_time_s"] = time.perf_counter() - start
     (out / "results.json").write_text(json.dumps(results, indent=1))
     markdown = hand_guiding_report.markdown(results)

@@ -72,8 +72,9 @@ def _evenly_spaced_indices(configs: np.ndarray, n: int) -> np.ndarray:
     return np.unique([int(np.argmin(np.abs(configs - t))) for t in targets])
 
 
-def real_study(real_dir=None, progress=None) -> dict:
-    """Window and N studies on every real track, grouped by mechanism; empty if the folder is absent."""
+def real_study(real_dir=None, progress=None, pool=None) -> dict:
+    """Window and N studies on every real track, grouped by mechanism; empty if the folder is absent (scored
+    on ``pool`` if given)."""
     root = Path(real_dir) if real_dir else default_real_dir()
     if not root.is_dir():
         if real_dir:
@@ -89,14 +90,19 @@ def real_study(real_dir=None, progress=None) -> dict:
             segment, truth, configs, noise = pseudo_truth(trajectory, kind)
             theta_max = float(configs.max())
             info.append({"file": path.name, "range": theta_max, "sigma_position_m": noise.sigma_position_m})
+            jobs, where = [], []
             for w in scoring.WINDOWS_DEG:
                 idx = _window_indices(configs, kind, w)
                 if idx.size >= 3:
-                    windows[str(w)].append(scoring.run_methods(segment.subset(idx), noise, truth, theta_max))
+                    jobs.append((segment.subset(idx), noise, truth, theta_max))
+                    where.append(windows[str(w)])
             for n in scoring.N_STUDY:
                 idx = _evenly_spaced_indices(configs, n)
                 if idx.size >= 2:
-                    ns[str(n)].append(scoring.run_methods(segment.subset(idx), noise, truth, theta_max))
+                    jobs.append((segment.subset(idx), noise, truth, theta_max))
+                    where.append(ns[str(n)])
+            for scores, cell in zip(scoring.score_all(jobs, pool), where):
+                cell.append(scores)
             if progress:
                 progress(f"real {group} {path.name}")
         results[group] = {

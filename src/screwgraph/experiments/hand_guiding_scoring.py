@@ -12,7 +12,7 @@ import numpy as np
 
 from screwgraph import metrics
 from screwgraph.errors import ScrewgraphError
-from screwgraph.estimation.batch_estimator import estimate_articulation
+from screwgraph.estimation.batch_estimator import estimate_articulation, estimate_from_fits, fit_models
 from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
 from screwgraph.experiments.baselines import sturm_estimate
@@ -39,10 +39,10 @@ class Score:
 
 def run_methods(trajectory: Trajectory, noise: MeasurementNoise, truth_motion, theta_max: float) -> dict[str, Score]:
     """Every method on one trajectory; a method that cannot run on it scores NaN (and type None)."""
-    out = {}
+    out, shared = {}, {}
     for method in METHODS:
         try:
-            twist, jtype = _run_method(method, trajectory, noise)
+            twist, jtype = _run_method(method, trajectory, noise, shared)
             ts = metrics.tangent_similarity(twist, truth_motion.grasp_position, truth_motion.grasp_velocity, theta_max)
             out[method] = Score(ts, jtype)
         except (ScrewgraphError, ValueError):
@@ -50,10 +50,33 @@ def run_methods(trajectory: Trajectory, noise: MeasurementNoise, truth_motion, t
     return out
 
 
-def _run_method(method: str, trajectory: Trajectory, noise: MeasurementNoise) -> tuple[np.ndarray, JointType]:
+def score_all(jobs: list[tuple], pool=None) -> list[dict[str, Score]]:
+    """``run_methods(*job)`` for every job ``(trajectory, noise, truth_motion, theta_max)``, in order; on
+    ``pool`` (a ``concurrent.futures`` executor) when given. The jobs are made before, so the random draws
+    and the results do not depend on the number of workers."""
+    if pool is None:
+        return [run_methods(*job) for job in jobs]
+    return list(pool.map(_run_job, jobs, chunksize=max(1, len(jobs) // 8)))
+
+
+def _run_job(job: tuple) -> dict[str, Score]:
+    return run_methods(*job)
+
+
+def _run_method(method: str, trajectory: Trajectory, noise: MeasurementNoise, shared: dict | None = None,
+                ) -> tuple[np.ndarray, JointType]:
+    """One method's twist and type. ``shared`` keeps the revolute/prismatic fits between the ``evidence`` and
+    ``bic`` rules of one trajectory: they choose among the same fits (``fit_models``)."""
     if method.startswith("screwgraph"):
         rule = {"screwgraph": "evidence", "screwgraph-bic": "bic", "screwgraph-paper": "paper"}[method]
-        est = estimate_articulation(trajectory, EstimatorConfig(noise=noise, type_rule=rule))
+        config = EstimatorConfig(noise=noise, type_rule=rule)
+        if rule == "paper" or shared is None:
+            est = estimate_articulation(trajectory, config)
+        else:
+            if "fits" not in shared:
+                shared["fits"] = fit_models(trajectory, config)[0]
+            est = estimate_from_fits(shared["fits"], trajectory.positions_world[0], rule, config=config,
+                                     has_orientation=trajectory.has_orientation)
         return est.twist_world, est.joint_type
     if method == "two-pose":
         b = two_pose_estimate(trajectory)
