@@ -92,9 +92,10 @@ class OpeningConfig:
             no longer explains the motion, and the controller asks the estimator for a batch re-solve
             (``solve_batch``), at most each time the number of measurements has grown by half and not
             beyond ``max_forced_resolve_measurements``. It was built for the online estimator before issue 12
-            (iSAM2 per model, only the chosen one updated, re-solves stopped at 20 measurements), and fired 6
-            times in the 100 trials of campaign seed 18 with the marginalised models; whether it still
-            changes an outcome is not measured. (With the iSAM2 estimator, after the last
+            (iSAM2 per model, only the chosen one updated, re-solves stopped at 20 measurements), and fired in
+            9 of the 200 trials of campaign seeds 18 and 19 with the marginalised models. Replayed on
+            main with and without it, 8 of them (the ninth was fixed otherwise): it fired again in one,
+            which failed either way, and the other 7 opened alike (docs/campaign.md, "Fourteenth round"). (With the iSAM2 estimator, after the last
             scheduled re-solve a model chosen on a
             short arc can stay chosen while the other model's iSAM2 sits in a poor minimum: a
             prismatic estimate then follows the chord of a door's arc. Measured on a top flap with the
