@@ -389,3 +389,34 @@ def test_the_online_estimate_stays_with_the_batch_fit_of_the_same_measurements()
     # A marginalised measurement keeps the linearisation it arrived with: its cost is that of the batch optimum
     # to within a few per cent.
     assert state.fit_now().data_error == pytest.approx(batch.data_error, rel=0.05)
+
+
+@pytest.mark.parametrize("model", [JointType.REVOLUTE, JointType.PRISMATIC])
+def test_a_relinearisation_moves_either_model_downhill_on_all_measurements(model):
+    """``MarginalisedModel.relinearise`` runs a few LM iterations on every measurement before it rebuilds the
+    quadratic, for the slide's parametrisation (a Unit3) as for the hinge's (a Pose3). (It once read every
+    state's twist as a hinge's, so a slide's LM raised, was skipped, and the slide was never moved.)"""
+    from screwgraph.estimation import articulation_graph as ag
+    from screwgraph.estimation.factors.projected_articulation_factor import ProjectedArticulation
+
+    rng = np.random.default_rng(8)
+    truth = sample_door(rng) if model is JointType.REVOLUTE else sample_drawer(rng)
+    est = OnlineArticulationEstimator(OnlineConfig(estimator=EstimatorConfig(noise=NOISY)))
+    span = np.pi / 3 if model is JointType.REVOLUTE else 0.3
+    for theta in np.linspace(0.0, span, 200):
+        est.add_pose(noisy_pose(truth.grasp_pose(theta), NOISY, rng))
+    state, settings, trajectory = est._states[model], est.settings, est.trajectory()
+    measurements = ProjectedArticulation(model, trajectory, settings.noise, settings.robust,
+                                         settings.model_sigma_ratio, np.zeros(len(trajectory)))
+    # Knock the state off its optimum: a small step along every tangent direction.
+    state.values, state._cached = state._retract(np.full(state.H.shape[0], 2e-3)), None
+
+    def cost() -> float:
+        xi, _, R, t = state.state()
+        return measurements.starting_at(state.thetas).cost(xi, R, t)
+
+    before = cost()
+    est._relinearise()  # the estimator's own call: one ProjectedArticulation of the trajectory for every model
+    assert cost() < 0.9 * before
+    assert state.c == pytest.approx(cost(), rel=1e-6)
+    assert state.n == len(trajectory) and ag.KEY_XI in state.keys

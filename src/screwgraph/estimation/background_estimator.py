@@ -164,13 +164,18 @@ class BackgroundEstimator:
 
     # -- internals ------------------------------------------------------------------------------------
     def _read(self) -> tuple[int, int, float, np.ndarray]:
+        """The shared record, read between two equal, even sequence numbers (a write takes microseconds; a
+        worker that died inside one would leave the number odd, which is checked after many tries)."""
         shared = self._shared
-        while True:
+        for tries in range(1, 1_000_001):
             before = shared[_SEQ]
             if int(before) % 2 == 0:
                 record = np.frombuffer(shared, dtype=float).copy()
                 if shared[_SEQ] == before:
                     return int(before), int(record[_N]), float(record[_TYPE]), record[_XI]
+            if tries % 10_000 == 0:
+                self._check_alive()
+        raise EstimationError("the background estimator's shared record stayed mid-write")
 
     def _drain(self) -> None:
         while True:

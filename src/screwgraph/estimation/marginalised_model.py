@@ -160,6 +160,7 @@ class MarginalisedModel:
         estimator does it every n / 10 measurements, which keeps the cost per measurement constant.
         """
         data = measurements.starting_at(self.thetas)
+        data.model = self.model  # the factor reads the twist from this model's parameters
         graph = gtsam.NonlinearFactorGraph(self.model_graph)
         graph.add(data.factor(ag.KEY_XI, ag.KEY_REF))
         params = gtsam.LevenbergMarquardtParams()
