@@ -30,13 +30,12 @@ import multiprocessing
 import queue
 import time
 
-import gtsam
 import numpy as np
 
-from screwgraph.errors import EstimationError, InputError
+from screwgraph.errors import EstimationError
 from screwgraph.estimation.articulation_estimate import ArticulationEstimate
 from screwgraph.estimation.factors.affordance_factor import TwistPrior
-from screwgraph.estimation.measurement_selection import MeasurementSelector
+from screwgraph.estimation.measurement_selection import MeasurementIntake, MeasurementSelector
 from screwgraph.screw import JointType
 
 #: The shared record: sequence, measurements absorbed, type code (-1: no estimate yet), twist (6).
@@ -48,7 +47,7 @@ _MEASUREMENT, _ESTIMATE, _ESTIMATE_WITH_COVARIANCE, _SOLVE, _STOP = 0.0, 1.0, 2.
 DEFAULT_TIMEOUT_S = 120.0
 
 
-class BackgroundEstimator:
+class BackgroundEstimator(MeasurementIntake):
     """An ``OnlineArticulationEstimator`` in a worker process; see the module."""
 
     def __init__(self, config=None, prior: TwistPrior | None = None, position_only: bool = False,
@@ -81,30 +80,8 @@ class BackgroundEstimator:
         """Selected measurements the worker has not absorbed yet."""
         return self._n - int(self._read()[1])
 
-    def add_pose(self, T_world_ee: gtsam.Pose3, t: float | None = None) -> bool:
-        """Offer one measured grasp pose; True if it was selected (and sent to the worker)."""
-        if self.position_only:
-            raise InputError("this estimator was created for positions only; call add_position")
-        p = np.asarray(T_world_ee.translation(), dtype=float)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(T_world_ee.rotation().matrix()))):
-            raise InputError(f"non-finite pose offered to the online estimator: {T_world_ee}")
-        if not self.selector.accept(p, T_world_ee.rotation()):
-            return False
-        q = T_world_ee.rotation().toQuaternion()
-        return self._send(p, t, (q.x(), q.y(), q.z(), q.w()))
-
-    def add_position(self, p_world_ee, t: float | None = None) -> bool:
-        """Offer one measured grasp position (position-only estimator)."""
-        if not self.position_only:
-            raise InputError("this estimator expects full poses; call add_pose or create it with position_only=True")
-        p = np.asarray(p_world_ee, dtype=float).reshape(3)
-        if not np.all(np.isfinite(p)):
-            raise InputError(f"non-finite position offered to the online estimator: {p}")
-        if not self.selector.accept(p):
-            return False
-        return self._send(p, t, None)
-
-    def _send(self, p, t, q) -> bool:
+    def _take(self, p, t, q) -> bool:
+        """Send one selected measurement to the worker."""
         self._check_alive()
         message = np.full(9, np.nan)
         message[0], message[1:4] = _MEASUREMENT, p

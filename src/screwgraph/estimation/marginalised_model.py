@@ -62,10 +62,6 @@ class MarginalisedModel:
         self.n = 0  # measurements absorbed (those of the reset included)
         self._cached: tuple | None = None  # (xi, d xi / d params, R_B, t_B) at ``values``
 
-    @property
-    def latest(self) -> gtsam.Values | None:
-        return self.values
-
     def reset(self, fit: ModelFit) -> None:
         """Start again from a batch fit (its ``data`` the eliminated factor, its ``graph`` that factor first,
         then the model's own factors; a rigid fit's ``graph`` holds only the model's own factors)."""
@@ -159,8 +155,7 @@ class MarginalisedModel:
         check each step against the data. This costs a few evaluations of every measurement; the online
         estimator does it every n / 10 measurements, which keeps the cost per measurement constant.
         """
-        data = measurements.starting_at(self.thetas)
-        data.model = self.model  # the factor reads the twist from this model's parameters
+        data = measurements.starting_at(self.thetas, self.model)
         graph = gtsam.NonlinearFactorGraph(self.model_graph)
         graph.add(data.factor(ag.KEY_XI, ag.KEY_REF))
         params = gtsam.LevenbergMarquardtParams()

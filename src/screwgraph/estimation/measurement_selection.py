@@ -36,3 +36,41 @@ class MeasurementSelector:
                 return False
         self._last_position, self._last_rotation = p_world, R_world
         return True
+
+
+class MeasurementIntake:
+    """How an estimator takes measured poses or positions: the input checks and the selection above, shared by
+    the in-process and the background online estimators.
+
+    A subclass sets ``selector`` (a :class:`MeasurementSelector`) and ``position_only``, and implements
+    ``_take(p_world, t, q_xyzw)`` for each selected measurement (``q_xyzw`` None for a position).
+    """
+
+    selector: MeasurementSelector
+    position_only: bool
+
+    def add_pose(self, T_world_ee: gtsam.Pose3, t: float | None = None) -> bool:
+        """Offer one measured grasp pose; True if it was selected (and given to the estimator)."""
+        if self.position_only:
+            raise InputError("this estimator was created for positions only; call add_position")
+        p = np.asarray(T_world_ee.translation(), dtype=float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(T_world_ee.rotation().matrix()))):
+            raise InputError(f"non-finite pose offered to the online estimator: {T_world_ee}")
+        if not self.selector.accept(p, T_world_ee.rotation()):
+            return False
+        q = T_world_ee.rotation().toQuaternion()
+        return self._take(p, t, (q.x(), q.y(), q.z(), q.w()))
+
+    def add_position(self, p_world_ee, t: float | None = None) -> bool:
+        """Offer one measured grasp position (position-only estimator)."""
+        if not self.position_only:
+            raise InputError("this estimator expects full poses; call add_pose or create it with position_only=True")
+        p = np.asarray(p_world_ee, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise InputError(f"non-finite position offered to the online estimator: {p}")
+        if not self.selector.accept(p):
+            return False
+        return self._take(p, t, None)
+
+    def _take(self, p_world: np.ndarray, t: float | None, q_xyzw) -> bool:
+        raise NotImplementedError

@@ -39,7 +39,7 @@ from screwgraph.estimation.factors.kinematic_factor import position_measurement_
 from screwgraph.estimation.factors.projected_articulation_factor import ProjectedArticulation
 from screwgraph.estimation.initial_guess import candidate_twists_world
 from screwgraph.estimation.marginalised_model import MarginalisedModel, measurement_rows
-from screwgraph.estimation.measurement_selection import MeasurementSelector
+from screwgraph.estimation.measurement_selection import MeasurementIntake, MeasurementSelector
 from screwgraph.estimation.model_fit import fit_joint_model, fit_rigid
 from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
@@ -73,7 +73,7 @@ class OnlineConfig:
     resolve_starts: int = 4
 
 
-class OnlineArticulationEstimator:
+class OnlineArticulationEstimator(MeasurementIntake):
     """Streams grasp poses (or positions) into marginalised joint models and returns the latest estimate."""
 
     MODELS = (JointType.REVOLUTE, JointType.PRISMATIC)
@@ -126,28 +126,8 @@ class OnlineArticulationEstimator:
     def _first_position(self) -> np.ndarray:
         return self._buffer[0, :3]
 
-    def add_pose(self, T_world_ee: gtsam.Pose3, t: float | None = None) -> bool:
-        """Offer one measured grasp pose; returns True if it was selected and the models updated."""
-        if self.position_only:
-            raise InputError("this estimator was created for positions only; call add_position")
-        p = np.asarray(T_world_ee.translation(), dtype=float)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(T_world_ee.rotation().matrix()))):
-            raise InputError(f"non-finite pose offered to the online estimator: {T_world_ee}")
-        if not self.selector.accept(p, T_world_ee.rotation()):
-            return False
-        q = T_world_ee.rotation().toQuaternion()
-        return self._add(p, t, (q.x(), q.y(), q.z(), q.w()))
-
-    def add_position(self, p_world_ee, t: float | None = None) -> bool:
-        """Offer one measured grasp position (position-only estimator)."""
-        if not self.position_only:
-            raise InputError("this estimator expects full poses; call add_pose or create it with position_only=True")
-        p = np.asarray(p_world_ee, dtype=float).reshape(3)
-        if not np.all(np.isfinite(p)):
-            raise InputError(f"non-finite position offered to the online estimator: {p}")
-        if not self.selector.accept(p):
-            return False
-        return self._add(p, t)
+    def _take(self, p: np.ndarray, t: float | None, q_xyzw) -> bool:
+        return self._add(p, t, (0.0, 0.0, 0.0, 1.0) if q_xyzw is None else q_xyzw)
 
     def add_measurement(self, p_world, t: float | None = None, q_xyzw=None) -> None:
         """Add a measurement that was selected elsewhere (``BackgroundEstimator`` selects in the control
@@ -222,7 +202,7 @@ class OnlineArticulationEstimator:
                 starts.append(state.twist_world())
         k = self.config.resolve_starts
         for model, state in self._ml_states.items():
-            state.reset(self._batch_fit(model, trajectory, None, starts, k))
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts, k))
         for model, state in self._states.items():
             # A prior-free twin has just been fitted from every start: the prior's fit starts from it.
             own = starts
@@ -230,7 +210,7 @@ class OnlineArticulationEstimator:
                 own = [self._ml_states[model].fit.twist_world]
                 if state.fit is not None:
                     own += [state.fit.twist_world, state.twist_world()]
-            state.reset(self._batch_fit(model, trajectory, self.prior, own, k))
+            state.reset(fit_joint_model(model, trajectory, self.config.estimator, self.prior, own, k))
         self._rigid.reset(fit_rigid(trajectory, self.config.estimator))
         self._template = ProjectedArticulation(JointType.REVOLUTE, trajectory.subset(np.arange(1)), self.settings.noise,
                                                self.settings.robust, self.settings.model_sigma_ratio, np.zeros(1))
@@ -238,10 +218,6 @@ class OnlineArticulationEstimator:
         self.batch_resolves += 1
         self._select()
         return self._estimate
-
-    def _batch_fit(self, model: JointType, trajectory: Trajectory, prior, starts, max_starts: int):
-        """A batch fit of one model in the eliminated graph."""
-        return fit_joint_model(model, trajectory, self.config.estimator, prior, starts, max_starts)
 
     def _all_states(self) -> list[MarginalisedModel]:
         return list(self._states.values()) + list(self._ml_states.values())
@@ -281,7 +257,7 @@ class OnlineArticulationEstimator:
             trajectory = self.trajectory()
             starts = candidate_twists_world(trajectory) + [state.twist_world()]
             try:
-                state.reset(self._batch_fit(model, trajectory, None, starts, self.config.resolve_starts))
+                state.reset(fit_joint_model(model, trajectory, self.config.estimator, None, starts, self.config.resolve_starts))
             except RuntimeError:  # an indeterminate system (measured once in a campaign): keep the state
                 continue
             self.repairs += 1

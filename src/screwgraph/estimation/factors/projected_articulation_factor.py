@@ -90,9 +90,12 @@ class ProjectedArticulation:
     def __len__(self) -> int:
         return self.p_world.shape[0]
 
-    def starting_at(self, thetas: np.ndarray) -> "ProjectedArticulation":
-        """The same measurements (their arrays shared, not rebuilt) with the angles started at ``thetas``."""
+    def starting_at(self, thetas: np.ndarray, model: JointType | None = None) -> "ProjectedArticulation":
+        """The same measurements (their arrays shared, not rebuilt) with the angles started at ``thetas``, as a
+        factor of ``model``'s parameters (default: this one's model)."""
         other = copy.copy(self)
+        if model is not None:
+            other.model = model
         other.thetas = np.asarray(thetas, dtype=float).copy()
         other.thetas[0] = 0.0
         other._last = None
