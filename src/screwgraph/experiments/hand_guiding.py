@@ -35,7 +35,7 @@ def run_from_args(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     progress = lambda msg: print(f"[{time.perf_counter() - start:7.1f} s] {msg}", file=sys.stderr, flush=True)  # noqa: E731
-    workers = getattr(args, "workers", 1)
+    workers = args.workers
     if workers < 1:
         raise ScrewgraphError(f"--workers must be at least 1; got {workers}")
     results = {"config": {"trials": args.trials, "seed": args.seed, "windows_deg": list(scoring.WINDOWS_DEG),
