@@ -106,3 +106,25 @@ def test_bench_cycle_writes_its_three_rows(tmp_path, capsys):
 def test_hand_guiding_rejects_no_workers(capsys):
     assert main(["experiment", "hand-guiding", "--trials", "1", "--workers", "0", "--no-real"]) == 2
     assert "--workers" in capsys.readouterr().err
+
+
+def test_estimate_reads_the_noise_from_the_data_unless_a_sigma_is_given(capsys):
+    assert main(["estimate", "--json"]) == 0
+    read = json.loads(capsys.readouterr().out)
+    # The example was made with 1 mm / 0.5 deg; 150 poses read it to within a fifth.
+    assert read["noise"]["source"] == "estimated"
+    assert read["noise"]["sigma_position_mm"] == pytest.approx(1.0, rel=0.2)
+    assert read["noise"]["sigma_rotation_deg"] == pytest.approx([0.5] * 3, rel=0.2)
+    assert read["n_selected"] == read["n_measurements"] == 150  # every pose is fitted by default
+
+    assert main(["estimate", "--json", "--sigma-rotation-deg", "0.2"]) == 0
+    given = json.loads(capsys.readouterr().out)
+    assert given["noise"] == {"sigma_position_mm": pytest.approx(1.0), "sigma_rotation_deg": [pytest.approx(0.2)] * 3,
+                              "source": "given"}
+
+
+def test_estimate_select_fits_the_papers_selection_and_still_gives_every_pose_an_angle(capsys):
+    assert main(["estimate", "--json", "--select"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_selected"] < out["n_measurements"] == len(out["theta"]) == 150
+    assert out["joint_type"] == "revolute"

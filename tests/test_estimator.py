@@ -145,12 +145,14 @@ def test_position_only_data(kind, seed):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_no_motion_is_rigid(seed):
+def test_no_motion_with_its_noise_given_is_rigid_and_reports_no_motion(seed):
+    # With the noise read from 10 poses, a part at rest is rigid less often (2 in 3, against 5 in 6 given):
+    # test_noise_scale measures that rate; this test checks what a rigid estimate holds.
     rng = np.random.default_rng(seed)
     T = sample_door(rng).grasp_pose(0.0)
     traj = Trajectory.from_poses([noisy_pose(T, NOISY, rng) for _ in range(10)])
 
-    est = estimate_articulation(traj)
+    est = estimate_articulation(traj, EstimatorConfig(noise=NOISY, noise_scale="given"))
 
     assert est.joint_type is JointType.RIGID
     assert est.type_probabilities[JointType.RIGID] == max(est.type_probabilities.values())

@@ -31,10 +31,12 @@ from screwgraph.errors import ScrewgraphError
 
 
 def _add_noise_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--sigma-position-mm", type=float, default=1.0,
-                        help="measurement noise per position axis, mm (default 1.0)")
-    parser.add_argument("--sigma-rotation-deg", type=float, default=0.5,
-                        help="measurement noise per rotation axis, degrees (default 0.5)")
+    parser.add_argument("--sigma-position-mm", type=float, default=None,
+                        help="measurement noise per position axis, mm (default: read from the data, starting "
+                             "from 1.0; giving either sigma fixes both, the other at its default)")
+    parser.add_argument("--sigma-rotation-deg", type=float, default=None,
+                        help="measurement noise per rotation axis, degrees (default: read from the data, "
+                             "starting from 0.5)")
 
 
 def _estimate_parser(sub) -> None:
@@ -45,8 +47,10 @@ def _estimate_parser(sub) -> None:
     p.add_argument("--type-rule", choices=("evidence", "bic", "paper"), default="evidence",
                    help="joint-type rule: curvature evidence with a hinge-radius prior (default), "
                         "BIC model selection, or the paper's |omega| < 0.01")
-    p.add_argument("--no-selection", action="store_true",
-                   help="use every pose, not only those 2 mm / 0.5 deg apart (the paper's selection)")
+    p.add_argument("--select", action="store_true",
+                   help="fit only the poses 2 mm / 0.5 deg apart (the paper's selection, as the online estimator "
+                        "does); default: every pose")
+    p.add_argument("--no-selection", action="store_true", help=argparse.SUPPRESS)  # the default since issue 12
     p.add_argument("--no-robust", action="store_true", help="plain Gaussian kinematic factors (no Huber kernel)")
     _add_noise_options(p)
 
@@ -152,15 +156,27 @@ def run_estimate(args) -> int:
 
     path = args.file or example_path()
     trajectory = read_trajectory(path)
-    noise = MeasurementNoise(args.sigma_position_mm * 1e-3, float(np.deg2rad(args.sigma_rotation_deg)))
-    config = EstimatorConfig(noise=noise, robust=not args.no_robust, type_rule=args.type_rule)
-    selected = np.arange(len(trajectory)) if args.no_selection else _select(trajectory, MeasurementSelector())
+    given = args.sigma_position_mm is not None or args.sigma_rotation_deg is not None
+    default = MeasurementNoise()
+    noise = MeasurementNoise(default.sigma_position_m if args.sigma_position_mm is None else args.sigma_position_mm * 1e-3,
+                             default.sigma_rotation_rad if args.sigma_rotation_deg is None
+                             else float(np.deg2rad(args.sigma_rotation_deg)))
+    config = EstimatorConfig(noise=noise, robust=not args.no_robust, type_rule=args.type_rule,
+                             noise_scale="given" if given else "estimated")
+    selected = _select(trajectory, MeasurementSelector()) if args.select else np.arange(len(trajectory))
     estimate = estimate_articulation(trajectory.subset(selected), config)
-    thetas = np.zeros(len(trajectory))
-    if estimate.joint_type is not JointType.RIGID:
-        xi_ref = transform_twist(estimate.T_world_ref.inverse(), estimate.twist_world)
-        thetas = project_thetas(trajectory, np.arange(len(trajectory)), estimate.T_world_ref, xi_ref)
+    thetas = estimate.thetas
+    if selected.size < len(trajectory):  # the angles of the poses left out, on the fitted motion
+        thetas = np.zeros(len(trajectory))
+        if estimate.joint_type is not JointType.RIGID:
+            xi_ref = transform_twist(estimate.T_world_ref.inverse(), estimate.twist_world)
+            thetas = project_thetas(trajectory, np.arange(len(trajectory)), estimate.T_world_ref, xi_ref)
     out = estimate.to_json_dict(thetas)
+    used = estimate.diagnostics["noise"]
+    out["noise"] = {"sigma_position_mm": used["sigma_position_m"] * 1e3,
+                    "sigma_rotation_deg": [float(np.rad2deg(r)) for r in used["sigma_rotation_rad"]]
+                    if trajectory.has_orientation else None,
+                    "source": "given" if given else "estimated"}
     out["n_selected"] = int(selected.size)
     out["file"] = str(path)
     if args.json:
@@ -196,6 +212,10 @@ def _summary(out: dict) -> str:
     span = np.rad2deg(theta.max() - theta.min()) if unit == "rad" else theta.max() - theta.min()
     lines.append(f"range of motion: {span:.2f} {'deg' if unit == 'rad' else 'm'} over {out['n_measurements']} poses "
                  f"({out['n_selected']} selected)")
+    noise = out["noise"]
+    rotation = "" if noise["sigma_rotation_deg"] is None else f", {max(noise['sigma_rotation_deg']):.3g} deg"
+    lines.append(f"measurement noise: {noise['sigma_position_mm']:.3g} mm{rotation} "
+                 f"({'read from the residuals' if noise['source'] == 'estimated' else 'given'})")
     if out["covariance"] is not None:
         sd = np.sqrt(np.maximum(np.diag(out["covariance"]), 0.0))
         lines.append(f"twist std dev: {fmt(sd)}")

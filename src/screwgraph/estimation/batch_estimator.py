@@ -24,6 +24,7 @@ from screwgraph.estimation.initial_guess import candidate_twists_world
 from screwgraph.estimation.joint_parameters import twist_and_jacobian
 from screwgraph.estimation.model_fit import ModelFit, fit_joint_model, fit_rigid, world_twist_covariance
 from screwgraph.estimation.model_selection import select_by_bic, select_by_evidence, select_by_paper_rule
+from screwgraph.estimation.noise_scale import fits_at_estimated_noise
 from screwgraph.screw import JointType
 from screwgraph.trajectory import Trajectory
 
@@ -68,11 +69,14 @@ def fit_models(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig
     the ``evidence`` and ``bic`` rules on one trajectory needs one set of fits.
     """
     check_trajectory(trajectory)
-    fits = {JointType.RIGID: fit_rigid(trajectory, config)}
     starts = candidate_twists_world(trajectory)
     models = (JointType.SCREW,) if config.type_rule == "paper" else (JointType.REVOLUTE, JointType.PRISMATIC)
-    for model in models:
-        fits[model] = fit_joint_model(model, trajectory, config, None, starts)
+    if config.noise_scale == "estimated":
+        fits, config = fits_at_estimated_noise(trajectory, config, models, starts)
+    else:
+        fits = {JointType.RIGID: fit_rigid(trajectory, config)}
+        for model in models:
+            fits[model] = fit_joint_model(model, trajectory, config, None, starts)
     report = dict(fits)
     if prior is not None:
         for model in models:
@@ -125,14 +129,18 @@ def estimate_from_fits(
     earlier selection, for the ``fixed`` rule) are passed through under the new ones.
     """
     report_fits = fits if report_fits is None else report_fits
-    diagnostics = {**(diagnostics or {}), "bic": {m: f.bic for m, f in fits.items()}}
+    noise = next(iter(fits.values())).noise or config.noise
+    diagnostics = {**(diagnostics or {}), "bic": {m: f.bic for m, f in fits.items()},
+                   "noise": {"sigma_position_m": noise.sigma_position_m,
+                             "sigma_rotation_rad": noise.rotation_sigmas_rad.tolist(),
+                             "estimated": noise != config.noise}}
     report_fits, rejected = drop_contradicted_prior(fits, report_fits, config)
     if rejected:
         diagnostics["prior_rejected"] = rejected
     if twist_prior is not None and twist_prior.joint_type.value in rejected:
         twist_prior = None  # the curvature it predicts is refuted too: back to the prior on hinge radii
     if type_rule == "evidence":
-        joint_type, probs = select_by_evidence(fits, config.noise, has_orientation, config.type_evidence, type_prior,
+        joint_type, probs = select_by_evidence(fits, noise, has_orientation, config.type_evidence, type_prior,
                                                twist_prior, first_position)
         chosen = report_fits[joint_type]
     elif type_rule == "bic":

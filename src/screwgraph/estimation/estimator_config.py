@@ -12,6 +12,7 @@ from screwgraph.noise_profile import MeasurementNoise
 
 TYPE_RULES = ("evidence", "bic", "paper")
 ANGLE_FORMS = ("variables", "eliminated")
+NOISE_SCALES = ("estimated", "given")
 
 
 @dataclass(frozen=True)
@@ -19,7 +20,13 @@ class EstimatorConfig:
     """Settings of the estimator.
 
     Attributes:
-        noise: standard deviations of one measurement (default 1 mm, 0.5 degrees).
+        noise: standard deviations of one measurement (default 1 mm, 0.5 degrees); with ``noise_scale``
+            ``"estimated"`` only the batch estimator's starting assumption.
+        noise_scale: ``"estimated"`` (default): the batch estimator reads the noise from the residuals of its
+            best moving fit and fits again with it (``noise_scale`` module; reported in the estimate's
+            ``diagnostics['noise']``), so that the type choice works whether the data are ten times cleaner
+            or noisier than ``noise`` says; ``"given"``: ``noise`` as it is. The online estimator always
+            uses ``noise`` as given (the robot's own poses, whose noise is known).
         robust: Huber kernel on the kinematic factors, so a few outliers lose weight.
         type_rule: ``"evidence"`` (fit revolute and prismatic; curvature Bayes factor with a prior on
             hinge radii, see ``type_evidence``), ``"bic"`` (compare the fits by BIC) or ``"paper"`` (fit
@@ -49,12 +56,15 @@ class EstimatorConfig:
     max_iterations: int = 50
     prior_conflict_probability: float | None = 0.999
     angles: str = "eliminated"
+    noise_scale: str = "estimated"
 
     def __post_init__(self):
         if self.type_rule not in TYPE_RULES:
             raise InputError(f"type_rule must be one of {', '.join(TYPE_RULES)}; got {self.type_rule!r}")
         if self.angles not in ANGLE_FORMS:
             raise InputError(f"angles must be one of {', '.join(ANGLE_FORMS)}; got {self.angles!r}")
+        if self.noise_scale not in NOISE_SCALES:
+            raise InputError(f"noise_scale must be one of {', '.join(NOISE_SCALES)}; got {self.noise_scale!r}")
         p = self.prior_conflict_probability
         if p is not None and not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
             raise InputError(f"prior_conflict_probability must lie strictly between 0 and 1 (or be None); got {p!r}")

@@ -31,6 +31,7 @@ from screwgraph.estimation.joint_parameters import (
     twist_and_jacobian,
     twist_prior_factor,
 )
+from screwgraph.noise_profile import MeasurementNoise
 from screwgraph.screw import JointType, transform_twist
 from screwgraph.trajectory import Trajectory
 
@@ -41,7 +42,8 @@ class ModelFit:
 
     ``xi_ref`` is in the frame of ``T_world_ref`` (the static part B); ``thetas`` are the angles of
     the fitted measurements (``thetas[0] == 0``). ``data_error`` is the cost of the kinematic and
-    articulation factors alone (GTSAM's ``0.5 * sum ||r||^2``, robust kernel applied).
+    articulation factors alone (GTSAM's ``0.5 * sum ||r||^2``, robust kernel applied), in units of ``noise``
+    (the measurement noise the fit assumed; None: the estimator configuration's).
     """
 
     model: JointType
@@ -56,6 +58,7 @@ class ModelFit:
     graph: gtsam.NonlinearFactorGraph | None = None
     values: gtsam.Values | None = None
     data: gtsam.NonlinearFactorGraph | None = None
+    noise: MeasurementNoise | None = None
 
     @property
     def bic(self) -> float:
@@ -262,6 +265,7 @@ def model_fit_from_values(model: JointType, settings: ag.GraphSettings, n: int, 
         graph=graph,
         values=values,
         data=data,
+        noise=settings.noise,
     )
 
 
@@ -290,4 +294,5 @@ def fit_rigid(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig(
         own.add(graph.at(graph.size() - 1))
     return ModelFit(JointType.RIGID, result.atPose3(ag.KEY_REF), np.zeros(6), np.zeros(n),
                     float(data.error(result)), ref_dof, ag.data_dimension(settings) * n,
-                    0, ag.data_dimension(settings), graph=own, values=result, data=data)
+                    0, ag.data_dimension(settings), graph=own, values=result, data=data,
+                    noise=settings.noise)

@@ -184,17 +184,41 @@ class ProjectedArticulation:
         thetas, w, j, cache = self._solve(xi, R_B, t_B)
         d_xi = d_B = None
         if jacobians:
-            d_xi, d_B = self._jacobians(thetas, cache)
-            jj = np.einsum("nd,nd->n", j, j)
-            if self.first_fixed:
-                jj[0] = 0.0  # theta_0 is not a variable: nothing to project out
-            ok = jj > 1e-300
-            j_hat = np.where(ok[:, None], j, 0.0) / np.sqrt(np.where(ok, jj, 1.0))[:, None]
-            d_xi = d_xi - j_hat[:, :, None] * np.einsum("nd,nde->ne", j_hat, d_xi)[:, None, :]
-            d_B = d_B - j_hat[:, :, None] * np.einsum("nd,nde->ne", j_hat, d_B)[:, None, :]
+            d_xi, d_B = self._projected_jacobians(thetas, j, cache)
         if self.huber is None:
             return w, d_xi, d_B
         return self._robust(w, d_xi, d_B, jacobians)
+
+    def _unit_angle_directions(self, j):
+        """``j_k / |j_k|`` (N, d): the residual direction each angle moves along (zero for a fixed angle)."""
+        jj = np.einsum("nd,nd->n", j, j)
+        if self.first_fixed:
+            jj[0] = 0.0  # theta_0 is not a variable
+        ok = jj > 1e-300
+        return np.where(ok[:, None], j, 0.0) / np.sqrt(np.where(ok, jj, 1.0))[:, None]
+
+    def _projected_jacobians(self, thetas, j, cache):
+        """``dw/d xi`` and ``dw/d delta_B`` with each angle's direction projected out (Kaufman's form)."""
+        d_xi, d_B = self._jacobians(thetas, cache)
+        j_hat = self._unit_angle_directions(j)
+        d_xi = d_xi - j_hat[:, :, None] * np.einsum("nd,nde->ne", j_hat, d_xi)[:, None, :]
+        d_B = d_B - j_hat[:, :, None] * np.einsum("nd,nde->ne", j_hat, d_B)[:, None, :]
+        return d_xi, d_B
+
+    def leverages(self, xi, R_B, t_B, dxi_dparams: np.ndarray) -> np.ndarray:
+        """The diagonal of the fit's hat matrix at these parameters, (N, d): the share of each whitened residual
+        that the angles and the parameters (the joint's, through ``dxi_dparams`` (6, k), and ``T_world_B``)
+        can absorb. It sums to their number (gauge directions excluded), and ``w / sqrt(1 - h)`` has the
+        noise's scale (``noise_scale``). The angles' columns are orthogonal to the projected ones, so the two
+        hat matrices add."""
+        thetas, _, j, cache = self._solve(xi, R_B, t_B)
+        j_hat = self._unit_angle_directions(j)
+        d_xi, d_B = self._projected_jacobians(thetas, j, cache)
+        rows = d_xi.shape[0] * d_xi.shape[1]
+        G = np.hstack([d_xi.reshape(rows, 6) @ dxi_dparams, d_B.reshape(rows, 6)])
+        U, s, _ = np.linalg.svd(G, full_matrices=False)
+        U = U[:, s > 1e-9 * max(float(s[0]), 1e-300)]
+        return j_hat**2 + np.sum(U**2, axis=1).reshape(d_xi.shape[:2])
 
     def _robust(self, w, d_xi, d_B, jacobians):
         k = self.huber
