@@ -56,10 +56,13 @@ def test_hand_guiding_experiment_writes_json_markdown_and_png(tmp_path, capsys, 
 
     monkeypatch.setattr(hand_guiding_scoring, "WINDOWS_DEG", (1.0, 10.0))
     monkeypatch.setattr(hand_guiding_scoring, "N_STUDY", (3, 10))
-    assert main(["experiment", "hand-guiding", "--trials", "1", "--no-real", "--out", str(tmp_path)]) == 0
+    assert main(["experiment", "hand-guiding", "--trials", "1", "--no-real", "--given-noise",
+                 "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    door = results["synthetic"]["encoder"]["door"]["n"]["10"]["screwgraph"]
-    assert door["mean"] > 0.99 and door["type_accuracy"] == 1.0
+    cell = results["synthetic"]["encoder"]["door"]["n"]["10"]
+    for method in ("screwgraph", "screwgraph-given-noise"):  # the noise read from the data, and given
+        assert cell[method]["mean"] > 0.99 and cell[method]["type_accuracy"] == 1.0
+    assert "| screwgraph | screwgraph-given-noise | screwgraph-bic |" in (tmp_path / "results.md").read_text()
     assert (tmp_path / "hand_guiding_noisy.png").stat().st_size > 10_000
     assert "# Hand-guiding experiment" in (tmp_path / "results.md").read_text()
 

@@ -7,7 +7,7 @@ import pytest
 
 from screwgraph.estimation.batch_estimator import estimate_articulation
 from screwgraph.estimation.estimator_config import EstimatorConfig
-from screwgraph.experiments.hand_guiding_scoring import METHODS, run_methods
+from screwgraph.experiments.hand_guiding_scoring import GIVEN_NOISE_METHOD, METHODS, SCREWGRAPH_METHODS, run_methods
 from screwgraph.metrics import tangent_similarity
 from screwgraph.noise_profile import NOISE_PROFILES
 from screwgraph.synthetic import measure, sample_door, sample_drawer
@@ -22,10 +22,11 @@ def test_the_evidence_and_bic_rules_scored_from_shared_fits_are_those_of_their_o
     truth = sample_door(rng) if kind == "door" else sample_drawer(rng)
     span, theta_max = (np.deg2rad(2.0), np.pi / 2) if kind == "door" else (0.02, 0.4)
     trajectory = measure(truth, np.linspace(0.0, span, 10), noise, rng)
-    scores = run_methods(trajectory, noise, truth, theta_max)
-    assert set(scores) == set(METHODS)
-    for method, rule in (("screwgraph", "evidence"), ("screwgraph-bic", "bic"), ("screwgraph-paper", "paper")):
-        own = estimate_articulation(trajectory, EstimatorConfig(noise=noise, type_rule=rule))
+    methods = METHODS + (GIVEN_NOISE_METHOD,)
+    scores = run_methods(trajectory, noise, truth, theta_max, methods)
+    assert set(scores) == set(methods)
+    for method, (rule, noise_scale) in SCREWGRAPH_METHODS.items():
+        own = estimate_articulation(trajectory, EstimatorConfig(noise=noise, type_rule=rule, noise_scale=noise_scale))
         expected = tangent_similarity(own.twist_world, truth.grasp_position, truth.grasp_velocity, theta_max)
         assert scores[method].joint_type is own.joint_type
         assert scores[method].tangent_similarity == pytest.approx(expected, abs=1e-9)

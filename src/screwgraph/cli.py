@@ -8,7 +8,7 @@ Usage:
                     [--joint NAME] [--object-pose x,y,z,yaw]] [--door N] [--prior none|truth|wrong|noisy|network]
                     [--click u,v] [--grasp site|view] [--base fixed|mobile] [--seed S] [--json] [--video PATH.gif]
     screwgraph campaign [--trials 500] [--prior network] [--workers 2 | --ray ADDRESS] [--out results/campaign]
-    screwgraph experiment hand-guiding [--trials 50] [--out results/hand-guiding]
+    screwgraph experiment hand-guiding [--trials 50] [--given-noise] [--out results/hand-guiding]
     screwgraph experiment full-system [--trials 20] [--prior wrong] [--placement side|facing] [--out DIR]
     screwgraph bench estimator [--out results/bench-estimator.json]
     screwgraph bench sim [--out results/bench-sim.json]
@@ -64,6 +64,9 @@ def _experiment_parser(sub) -> None:
     hg.add_argument("--out", default="results/hand-guiding", help="folder for JSON, Markdown and PNG")
     hg.add_argument("--no-real", action="store_true", help="skip the study on ../shared/data/real")
     hg.add_argument("--real-dir", default=None, help="folder of the real recordings (default ../shared/data/real)")
+    hg.add_argument("--given-noise", action="store_true",
+                    help="also score the default rule with each profile's noise given, not read from the data "
+                         "(the default until issue 12; a third more time)")
     hg.add_argument("--workers", type=int, default=2,
                     help="processes that score the trajectories (default 2; the results do not depend on it)")
     fs = which.add_parser("full-system", help="the robot opens look-alike fronts from a starting guess (paper Sec. V-C)")

@@ -144,12 +144,14 @@ def estimate_from_fits(
                                                twist_prior, first_position)
         chosen = report_fits[joint_type]
     elif type_rule == "bic":
-        joint_type, probs = select_by_bic(diagnostics["bic"], type_prior)
+        joint_type, probs = select_by_bic(diagnostics["bic"], type_prior, fits[JointType.RIGID].at_rest_probability
+                                          if JointType.RIGID in fits else None)
         chosen = report_fits[joint_type]
     elif type_rule == "paper":
         chosen = report_fits[JointType.SCREW]
         joint_type, probs = select_by_paper_rule(chosen.xi_ref), None
-        if fits[JointType.RIGID].bic < fits[JointType.SCREW].bic:
+        at_rest = fits[JointType.RIGID].at_rest_probability
+        if (fits[JointType.RIGID].bic < fits[JointType.SCREW].bic) if at_rest is None else at_rest >= 0.5:
             joint_type = JointType.RIGID
     else:
         (chosen,) = fits.values()

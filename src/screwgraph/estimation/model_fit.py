@@ -59,6 +59,9 @@ class ModelFit:
     values: gtsam.Values | None = None
     data: gtsam.NonlinearFactorGraph | None = None
     noise: MeasurementNoise | None = None
+    #: For the rigid model with the noise read from the data: its probability as tested at the noise of the data
+    #: at rest (``noise_scale``), which the type choice uses instead of the BICs at ``noise``; else None.
+    at_rest_probability: float | None = None
 
     @property
     def bic(self) -> float:

@@ -46,9 +46,32 @@ def type_probabilities(bics: Mapping[JointType, float], prior: Mapping[JointType
     return {m: float(p) for m, p in zip(names, w)}
 
 
-def select_by_bic(bics: Mapping[JointType, float], prior: Mapping[JointType, float] | None = None):
-    """The most probable joint type and all type probabilities."""
+def rigid_probability(fits, type_prior: Mapping[JointType, float] | None = None) -> float:
+    """The probability that nothing moved: from the BICs of ``fits`` (rigid and the moving models), or, where
+    the rigid fit carries one, its ``at_rest_probability`` (the noise read from the data) with the type prior's
+    odds applied."""
+    at_rest = fits[JointType.RIGID].at_rest_probability
+    if at_rest is None:
+        return type_probabilities({m: f.bic for m, f in fits.items() if m in MOVING_OR_NOT}, type_prior)[JointType.RIGID]
+    if type_prior is None:
+        return float(at_rest)
+    moving = sum(type_prior.get(m, 0.0) for m in MOVING_OR_NOT if m is not JointType.RIGID) / 2.0
+    odds = at_rest / max(1.0 - at_rest, 1e-300) * max(type_prior.get(JointType.RIGID, 0.0), 1e-300) / max(moving, 1e-300)
+    return float(odds / (1.0 + odds))
+
+
+MOVING_OR_NOT = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
+
+
+def select_by_bic(bics: Mapping[JointType, float], prior: Mapping[JointType, float] | None = None,
+                  p_rigid: float | None = None):
+    """The most probable joint type and all type probabilities; ``p_rigid`` (if given) replaces the rigid
+    model's probability, the moving ones sharing the rest in their BIC proportions."""
     probs = type_probabilities(bics, prior)
+    if p_rigid is not None and JointType.RIGID in probs:
+        rest = 1.0 - probs[JointType.RIGID]
+        probs = {m: (p_rigid if m is JointType.RIGID else (1.0 - p_rigid) * p / max(rest, 1e-300))
+                 for m, p in probs.items()}
     best = max(probs, key=probs.get)
     return best, probs
 
@@ -68,8 +91,7 @@ def select_by_evidence(fits, noise: MeasurementNoise, has_orientation: bool, con
     ``first_position``, so the data confirm or refute the guess, except with ``guess_wrong_probability``
     (the guess is of another hinge: the hinge-radius prior again).
     """
-    moving_or_not = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
-    p_rigid = type_probabilities({m: fits[m].bic for m in moving_or_not}, type_prior)[JointType.RIGID]
+    p_rigid = rigid_probability(fits, type_prior)
     likelihood_ratio = max(2.0 * (fits[JointType.PRISMATIC].data_error - fits[JointType.REVOLUTE].data_error), 0.0)
     sigma_c = curvature_sigma(fits[JointType.PRISMATIC].thetas, noise, has_orientation)
     prior_revolute = None

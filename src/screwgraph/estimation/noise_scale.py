@@ -138,7 +138,36 @@ def estimated_noise(trajectory: Trajectory, fit: ModelFit, whitened_with: Measur
     module docstring."""
     data, w, (xi, dxi_dparams, R_B, t_B) = _residuals(trajectory, fit, whitened_with, model_sigma_ratio)
     h = data.leverages(xi, R_B, t_B, dxi_dparams)
-    return shrunk_noise(assumed, whitened_with, residual_scales(w, h, data.position_only), data.position_only)
+    scales = residual_scales(w, h, data.position_only)
+    inflation = correlation_inflation(w, data.position_only)
+    scales = [(scale * f, dof) for (scale, dof), f in zip(scales, inflation)]
+    return shrunk_noise(assumed, whitened_with, scales, data.position_only)
+
+
+def correlation_inflation(w: np.ndarray, position_only: bool) -> list[float]:
+    """Per part, ``sqrt((1 + rho) / (1 - rho))`` for the lag-one correlation ``rho`` of consecutive residuals.
+
+    Noise that drifts (a tracker's smoothing, a hand's wobble) is correlated from one measurement to the
+    next; fitted as if white, it passes for curvature: on the IROS drawers' 5 degree windows (40-48 rows),
+    the residuals said 0.4-1.1 mm where the whole track's line fit leaves 1.0-2.1 mm, and all 8 were typed
+    revolute. ``n`` measurements of correlation ``rho`` (an AR(1) process) tell as much as
+    ``n (1 - rho) / (1 + rho)`` independent ones, so the noise counts that much larger. ``rho`` is clipped to
+    [0, ``MAX_CORRELATION``]; white noise (and rows in no time order) gives about 0, and 1.
+    """
+    w = np.asarray(w, dtype=float)
+    parts = [slice(0, 3)] if position_only else [slice(0, 3), slice(3, 6)]
+    out = []
+    for part in parts:
+        r = w[:, part]
+        power = float(np.sum(r * r))
+        rho = float(np.sum(r[1:] * r[:-1])) / power if power > 0.0 and len(r) > 2 else 0.0
+        rho = min(max(rho, 0.0), MAX_CORRELATION)
+        out.append(float(np.sqrt((1.0 + rho) / (1.0 - rho))))
+    return out
+
+
+#: The largest lag-one correlation of residuals counted (a factor of 4.4 on the noise).
+MAX_CORRELATION = 0.9
 
 
 def fits_at_estimated_noise(trajectory: Trajectory, config: EstimatorConfig, models: tuple[JointType, ...],
@@ -171,12 +200,16 @@ def fits_at_estimated_noise(trajectory: Trajectory, config: EstimatorConfig, mod
     # The moving fits' parameters evaluated at that noise bound their refitted cost from above: if the
     # rigid model loses even to them, refitting cannot save it. Otherwise they are fitted from every start
     # there: fitted at less noise than there is, they may have bent to it.
-    bounds = {m: replace(f, data_error=_cost_at(trajectory, f, at_rest)) for m, f in fits.items()}
-    if _rigid_wins({JointType.RIGID: rigid, **bounds}, config):
-        refits = {m: _refit(trajectory, f, at_rest, starts) for m, f in fits.items()}
-        if _rigid_wins({JointType.RIGID: rigid, **refits}, config):
-            return {JointType.RIGID: rigid, **refits}, at_rest
-    return {JointType.RIGID: fit_rigid(trajectory, current), **fits}, current
+    tested = {m: replace(f, data_error=_cost_at(trajectory, f, at_rest)) for m, f in fits.items()}
+    if _rigid_probability({JointType.RIGID: rigid, **tested}) >= config.type_evidence.rigid_probability:
+        tested = {m: _refit(trajectory, f, at_rest, starts) for m, f in fits.items()}
+        p_rigid = _rigid_probability({JointType.RIGID: rigid, **tested})
+        if p_rigid >= config.type_evidence.rigid_probability:
+            return {JointType.RIGID: replace(rigid, at_rest_probability=p_rigid), **tested}, at_rest
+    # Moving: the type choice takes this verdict, not the rigid model's BIC at the moving fits' noise (which may
+    # be larger, where residuals drift: correlation_inflation).
+    p_rigid = _rigid_probability({JointType.RIGID: rigid, **tested})
+    return {JointType.RIGID: replace(fit_rigid(trajectory, current), at_rest_probability=p_rigid), **fits}, current
 
 
 #: Rounds of (read the noise, fit again) at most, and the relative change of every sigma below which the noise
@@ -243,7 +276,6 @@ def _cost_at(trajectory: Trajectory, fit: ModelFit, config: EstimatorConfig) -> 
     return data.cost(xi, fit.T_world_ref.rotation().matrix(), np.asarray(fit.T_world_ref.translation()))
 
 
-def _rigid_wins(fits: dict[JointType, ModelFit], config: EstimatorConfig) -> bool:
-    """Whether the rigid model is at least ``rigid_probability`` likely among ``fits`` (BIC, no type prior)."""
-    bics = {m: f.bic for m, f in fits.items()}
-    return type_probabilities(bics)[JointType.RIGID] >= config.type_evidence.rigid_probability
+def _rigid_probability(fits: dict[JointType, ModelFit]) -> float:
+    """The rigid model's probability among ``fits`` (BIC, no type prior)."""
+    return type_probabilities({m: f.bic for m, f in fits.items()})[JointType.RIGID]

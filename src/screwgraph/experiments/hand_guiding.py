@@ -38,15 +38,17 @@ def run_from_args(args) -> int:
     workers = args.workers
     if workers < 1:
         raise ScrewgraphError(f"--workers must be at least 1; got {workers}")
+    methods = scoring.METHODS[:1] + (scoring.GIVEN_NOISE_METHOD,) * args.given_noise + scoring.METHODS[1:]
     results = {"config": {"trials": args.trials, "seed": args.seed, "windows_deg": list(scoring.WINDOWS_DEG),
-                          "window_measurements": scoring.WINDOW_MEASUREMENTS, "n_study": list(scoring.N_STUDY)}}
+                          "window_measurements": scoring.WINDOW_MEASUREMENTS, "n_study": list(scoring.N_STUDY),
+                          "methods": list(methods)}}
     # The trajectories are drawn in this process, the scoring runs on the workers: the same results for any
     # number of them. ``spawn``: the workers import the estimator afresh (see campaign.py for the same rule).
     pool = None if workers == 1 else ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     try:
-        results["synthetic"] = synthetic_study(args.trials, args.seed, progress, pool)
+        results["synthetic"] = synthetic_study(args.trials, args.seed, progress, pool, methods)
         if not args.no_real:
-            results["real"] = hand_guiding_real.real_study(args.real_dir, progress, pool)
+            results["real"] = hand_guiding_real.real_study(args.real_dir, progress, pool, methods)
     finally:
         if pool is not None:
             pool.shutdown()

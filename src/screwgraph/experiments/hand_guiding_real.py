@@ -72,7 +72,7 @@ def _evenly_spaced_indices(configs: np.ndarray, n: int) -> np.ndarray:
     return np.unique([int(np.argmin(np.abs(configs - t))) for t in targets])
 
 
-def real_study(real_dir=None, progress=None, pool=None) -> dict:
+def real_study(real_dir=None, progress=None, pool=None, methods=scoring.METHODS) -> dict:
     """Window and N studies on every real track, grouped by mechanism; empty if the folder is absent (scored
     on ``pool`` if given)."""
     root = Path(real_dir) if real_dir else default_real_dir()
@@ -101,7 +101,7 @@ def real_study(real_dir=None, progress=None, pool=None) -> dict:
                 if idx.size >= 2:
                     jobs.append((segment.subset(idx), noise, truth, theta_max))
                     where.append(ns[str(n)])
-            for scores, cell in zip(scoring.score_all(jobs, pool), where):
+            for scores, cell in zip(scoring.score_all(jobs, pool, methods), where):
                 cell.append(scores)
             if progress:
                 progress(f"real {group} {path.name}")

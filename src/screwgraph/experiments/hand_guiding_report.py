@@ -17,12 +17,19 @@ def _cell(entry) -> str:
     return f"{entry['mean']:.3f} ± {entry['std']:.3f} ({100 * entry['type_accuracy']:.0f} %)"
 
 
+def _methods(rows: dict) -> list[str]:
+    """The methods scored in a study's cells, in the order of ``METHODS`` (then any others, as stored)."""
+    present = next((list(cell) for cell in rows.values() if cell), list(METHODS))
+    return [m for m in METHODS if m in present] + [m for m in present if m not in METHODS]
+
+
 def _table(title: str, rows: dict, row_label: str, keys=None) -> list[str]:
-    lines = [f"#### {title}", "", f"| {row_label} | " + " | ".join(METHODS) + " |",
-             "|---|" + "---|" * len(METHODS)]
+    methods = _methods(rows)
+    lines = [f"#### {title}", "", f"| {row_label} | " + " | ".join(methods) + " |",
+             "|---|" + "---|" * len(methods)]
     for key in keys or rows:
         cell = rows.get(key)
-        values = [_cell(None if cell is None else cell[m]) for m in METHODS]
+        values = [_cell(None if cell is None else cell[m]) for m in methods]
         lines.append(f"| {key} | " + " | ".join(values) + " |")
     return lines + [""]
 
@@ -64,7 +71,7 @@ def plot(results: dict, out_dir: Path) -> list[Path]:
             for col, (study, xlabel) in enumerate((("window", "window (deg)"), ("n", "N evenly spaced poses"))):
                 ax = axes[row, col]
                 xs = [float(k) for k in cell[study]]
-                for method in METHODS:
+                for method in _methods(cell[study]):
                     mean = np.array([np.nan if v[method]["mean"] is None else v[method]["mean"] for v in cell[study].values()])
                     std = np.array([np.nan if v[method]["std"] is None else v[method]["std"] for v in cell[study].values()])
                     ax.plot(xs, mean, marker="o", ms=3, label=method)

@@ -10,7 +10,7 @@ from screwgraph.screw import JointType
 from screwgraph.synthetic import JointTruth, measure, sample_door, sample_drawer
 
 
-def synthetic_study(trials: int, seed: int, progress=None, pool=None) -> dict:
+def synthetic_study(trials: int, seed: int, progress=None, pool=None, methods=scoring.METHODS) -> dict:
     """Both studies for doors and drawers under both noise profiles (scored on ``pool`` if given)."""
     results = {}
     for profile, noise in NOISE_PROFILES.items():
@@ -22,18 +22,21 @@ def synthetic_study(trials: int, seed: int, progress=None, pool=None) -> dict:
             for window_deg in scoring.WINDOWS_DEG:
                 span = np.deg2rad(window_deg) * (1.0 if kind == "door" else scoring.REFERENCE_RADIUS_M)
                 cell["window"][str(window_deg)] = _study_point(
-                    truths, np.linspace(0.0, span, scoring.WINDOW_MEASUREMENTS), noise, rng, theta_max, kind, pool)
+                    truths, np.linspace(0.0, span, scoring.WINDOW_MEASUREMENTS), noise, rng, theta_max, kind, pool,
+                    methods)
                 _tick(progress, f"{profile} {kind} window {window_deg} deg")
             for n in scoring.N_STUDY:
-                cell["n"][str(n)] = _study_point(truths, np.linspace(0.0, theta_max, n), noise, rng, theta_max, kind, pool)
+                cell["n"][str(n)] = _study_point(truths, np.linspace(0.0, theta_max, n), noise, rng, theta_max, kind, pool,
+                                                 methods)
                 _tick(progress, f"{profile} {kind} N={n}")
             results.setdefault(profile, {})[kind] = cell
     return results
 
 
-def _study_point(truths: list[JointTruth], thetas, noise, rng, theta_max, kind, pool=None) -> dict:
+def _study_point(truths: list[JointTruth], thetas, noise, rng, theta_max, kind, pool=None,
+                 methods=scoring.METHODS) -> dict:
     jobs = [(measure(t, thetas, noise, rng), noise, t, theta_max) for t in truths]
-    scores = scoring.score_all(jobs, pool)
+    scores = scoring.score_all(jobs, pool, methods)
     return scoring.aggregate_scores(scores, JointType.REVOLUTE if kind == "door" else JointType.PRISMATIC)
 
 
