@@ -123,7 +123,9 @@ def estimate_from_fits(
     ``type_rule``: ``"evidence"``, ``"bic"``, ``"paper"`` (needs a ``screw`` fit), or ``"fixed"``
     (``fits`` holds the one model to report; ``probabilities`` are passed through). The type is chosen
     on ``fits``; the estimate reported is that type's fit in ``report_fits`` (default ``fits``), unless
-    the data contradict the prior in it (``drop_contradicted_prior``: then the prior-free fit). The
+    the data contradict the prior in it (``drop_contradicted_prior``: then the prior-free fit).
+    ``diagnostics['noise']`` is the noise the fits used and whether it was read from the data (``noise_scale``;
+    a noise read within 10 % of the one assumed keeps the assumed one). The
     twist covariance comes from ``joint_covariance`` (of the joint parameters and ``T_world_B``) when
     given, else from the chosen fit's graph when ``covariance`` is True. ``diagnostics`` (those of an
     earlier selection, for the ``fixed`` rule) are passed through under the new ones.
@@ -133,7 +135,8 @@ def estimate_from_fits(
     diagnostics = {**(diagnostics or {}), "bic": {m: f.bic for m, f in fits.items()},
                    "noise": {"sigma_position_m": noise.sigma_position_m,
                              "sigma_rotation_rad": noise.rotation_sigmas_rad.tolist(),
-                             "estimated": noise != config.noise}}
+                             "estimated": JointType.RIGID in fits
+                             and fits[JointType.RIGID].at_rest_probability is not None}}
     report_fits, rejected = drop_contradicted_prior(fits, report_fits, config)
     if rejected:
         diagnostics["prior_rejected"] = rejected

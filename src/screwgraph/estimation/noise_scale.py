@@ -18,7 +18,8 @@ like curvature. A file does not say how noisy its tracker was, so the batch esti
    part's residual degrees of freedom ``sum (1 - h)``, so that a fit with almost none (3 poses under the
    revolute model) keeps close to the assumption; floor it at ``FLOOR_POSITION_M`` and
    ``FLOOR_ROTATION_RAD``, so that noise-free data do not make every cost infinite;
-5. fit the models again with it, from their last fits, and repeat from 2 until it settles;
+5. fit the models again with it, from their last fits, and repeat from 2 until it settles (a noise read
+   within ``NOISE_TOLERANCE`` of the one the fits used keeps those fits and that noise);
 6. ask whether anything moved at all at the noise of the second differences of consecutive measurements
    (``second_difference_noise``), which a smooth motion hardly changes: the moving models' residuals find
    too little noise on a part at rest (with no motion the axis is free and bends to the noise), the rigid

@@ -18,9 +18,8 @@ def _cell(entry) -> str:
 
 
 def _methods(rows: dict) -> list[str]:
-    """The methods scored in a study's cells, in the order of ``METHODS`` (then any others, as stored)."""
-    present = next((list(cell) for cell in rows.values() if cell), list(METHODS))
-    return [m for m in METHODS if m in present] + [m for m in present if m not in METHODS]
+    """The methods scored in a study's cells, in the order they were scored."""
+    return next((list(cell) for cell in rows.values() if cell), list(METHODS))
 
 
 def _table(title: str, rows: dict, row_label: str, keys=None) -> list[str]:
