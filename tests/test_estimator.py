@@ -7,6 +7,7 @@ or a 0.40 m drawer stroke.
 
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -368,3 +369,18 @@ def test_nan_quaternions_raise_input_error():
 def test_unknown_type_rule_raises_input_error():
     with pytest.raises(InputError, match="type_rule"):
         EstimatorConfig(type_rule="nope")
+
+
+def test_theta_is_positive_at_the_pose_farthest_from_the_first_even_where_another_is_larger():
+    """The JSON contract: theta grows from the first pose towards the farthest one. A fit whose angles are not
+    monotonic (4 of 1282 real and synthetic windows before this) has its largest |theta| elsewhere."""
+    from screwgraph.estimation.articulation_estimate import estimate_from_twist
+
+    xi = np.r_[0.0, 0.0, 2.0, 0.0, -1.0, 0.0]
+    thetas = np.array([0.0, -0.2, 0.15, 0.1])  # the largest |theta| is at 1; the farthest pose is 2
+    est = estimate_from_twist(JointType.REVOLUTE, xi, thetas, gtsam.Pose3(), np.zeros(3), far_index=2)
+    assert est.thetas[2] > 0.0
+    np.testing.assert_allclose(est.twist_world, xi / 2.0)
+    by_size = estimate_from_twist(JointType.REVOLUTE, xi, thetas, gtsam.Pose3(), np.zeros(3))
+    assert by_size.thetas[1] > 0.0 > by_size.thetas[2]  # without far_index: the largest angle, flipped
+    np.testing.assert_allclose(by_size.twist_world, -xi / 2.0)

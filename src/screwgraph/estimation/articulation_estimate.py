@@ -77,8 +77,13 @@ def estimate_from_twist(
     covariance_world: np.ndarray | None = None,
     type_probabilities: dict[JointType, float] | None = None,
     diagnostics: dict | None = None,
+    far_index: int | None = None,
 ) -> ArticulationEstimate:
-    """Normalise and orient a fitted twist (any scale, any sign) into an :class:`ArticulationEstimate`."""
+    """Normalise and orient a fitted twist (any scale, any sign) into an :class:`ArticulationEstimate`.
+
+    Oriented so that theta is positive at measurement ``far_index`` (the one farthest from the first, as the
+    CLI's JSON promises), or where it is largest in size when that is None or its theta is 0.
+    """
     xi = np.asarray(xi_world, dtype=float)
     thetas = np.asarray(thetas, dtype=float)
     if joint_type is JointType.RIGID:
@@ -92,6 +97,8 @@ def estimate_from_twist(
         xi = xi / scale
     thetas = thetas * scale
     far = int(np.argmax(np.abs(thetas))) if thetas.size else 0
+    if far_index is not None and thetas.size and thetas[far_index] != 0.0:
+        far = far_index
     if thetas.size and thetas[far] < 0:
         xi, thetas = -xi, -thetas
     cov = None if covariance_world is None else covariance_world / scale**2

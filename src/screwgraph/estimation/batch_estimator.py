@@ -57,7 +57,13 @@ def estimate_articulation(
     fits, report = fit_models(trajectory, config, prior)
     return estimate_from_fits(fits, trajectory.positions_world[0], config.type_rule, type_prior,
                               config=config, has_orientation=trajectory.has_orientation, report_fits=report,
-                              twist_prior=prior)
+                              twist_prior=prior, far_index=farthest_from_first(trajectory))
+
+
+def farthest_from_first(trajectory: Trajectory) -> int:
+    """The index of the measurement whose position is farthest from the first one's."""
+    p = trajectory.positions_world
+    return int(np.argmax(np.linalg.norm(p - p[0], axis=1)))
 
 
 def fit_models(trajectory: Trajectory, config: EstimatorConfig = EstimatorConfig(),
@@ -116,8 +122,11 @@ def estimate_from_fits(
     report_fits: dict[JointType, ModelFit] | None = None,
     twist_prior: TwistPrior | None = None,
     diagnostics: dict | None = None,
+    far_index: int | None = None,
 ) -> ArticulationEstimate:
     """Select the joint type among fitted models and package the chosen fit.
+
+    ``far_index``: the measurement farthest from the first, where theta is made positive (``estimate_from_twist``).
 
     ``twist_prior`` (the affordance prior, if any) informs the ``evidence`` rule.
     ``type_rule``: ``"evidence"``, ``"bic"``, ``"paper"`` (needs a ``screw`` fit), or ``"fixed"``
@@ -167,4 +176,4 @@ def estimate_from_fits(
         elif covariance:
             cov = chosen.twist_covariance_world()
     return estimate_from_twist(joint_type, chosen.twist_world, chosen.thetas, chosen.T_world_ref,
-                               first_position, cov, probs, diagnostics)
+                               first_position, cov, probs, diagnostics, far_index)

@@ -12,7 +12,12 @@ import numpy as np
 
 from screwgraph import metrics
 from screwgraph.errors import ScrewgraphError
-from screwgraph.estimation.batch_estimator import estimate_articulation, estimate_from_fits, fit_models
+from screwgraph.estimation.batch_estimator import (
+    estimate_articulation,
+    estimate_from_fits,
+    farthest_from_first,
+    fit_models,
+)
 from screwgraph.estimation.estimator_config import EstimatorConfig
 from screwgraph.estimation.two_pose_shortcut import two_pose_estimate
 from screwgraph.experiments.baselines import sturm_estimate
@@ -85,7 +90,8 @@ def _run_method(method: str, trajectory: Trajectory, noise: MeasurementNoise, sh
             if noise_scale not in shared:
                 shared[noise_scale] = fit_models(trajectory, config)[0]
             est = estimate_from_fits(shared[noise_scale], trajectory.positions_world[0], rule, config=config,
-                                     has_orientation=trajectory.has_orientation)
+                                     has_orientation=trajectory.has_orientation,
+                                     far_index=farthest_from_first(trajectory))
         return est.twist_world, est.joint_type
     if method == "two-pose":
         b = two_pose_estimate(trajectory)
