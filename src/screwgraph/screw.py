@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from screwgraph import lie_batch
+
 #: Below this ``|omega|`` (after normalising the whole twist to unit norm) the paper calls a joint
 #: prismatic.
 PAPER_PRISMATIC_OMEGA_THRESHOLD = 0.01
@@ -82,8 +84,23 @@ def exp_twist(xi, theta: float = 1.0) -> gtsam.Pose3:
 
 
 def log_pose(T: gtsam.Pose3) -> np.ndarray:
-    """``Log(T)``, the twist ``[omega, v]`` with ``Exp(Log(T)) == T``; ``|omega| <= pi``."""
-    return np.asarray(gtsam.Pose3.Logmap(T), dtype=float)
+    """``Log(T)``, the twist ``[omega, v]`` with ``Exp(Log(T)) == T``; ``|omega| <= pi``.
+
+    GTSAM's Log just past a half turn loses digits (``Exp(Log(T))`` off by up to 2.4e-7 in 20000 draws within
+    0.03 rad past pi, with |v| up to 17): Newton steps on ``Exp(xi) = T``, ``xi += Jr^-1(xi) Log(Exp(xi)^-1 T)``,
+    restore them (a step is taken only where the error is above 1e-14).
+    """
+    xi = np.asarray(gtsam.Pose3.Logmap(T), dtype=float)
+    for _ in range(LOG_NEWTON_STEPS):
+        error = np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3.Expmap(xi).between(T)), dtype=float)
+        if np.max(np.abs(error)) < 1e-14:
+            break
+        xi = xi + lie_batch.se3_right_jacobian_inverse(xi[None])[0] @ error
+    return xi
+
+
+#: Newton steps of ``log_pose`` at most (one suffices in every case measured; the second is a margin).
+LOG_NEWTON_STEPS = 2
 
 
 def transform_twist(T_a_b: gtsam.Pose3, xi_b) -> np.ndarray:
