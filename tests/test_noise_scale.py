@@ -114,6 +114,18 @@ def test_shrinkage_keeps_the_assumption_without_data_follows_much_data_and_floor
     assert exact.rotation_sigmas_rad == pytest.approx(np.full(3, ns.FLOOR_ROTATION_RAD))
 
 
+def test_drifting_residuals_count_as_fewer_measurements_and_white_ones_as_all():
+    rng = np.random.default_rng(3)
+    white = rng.standard_normal((5000, 6))
+    assert ns.correlation_inflation(white, position_only=False) == pytest.approx([1.0, 1.0], abs=0.03)
+    rho, drift = 0.6, np.zeros((5000, 3))
+    for k in range(1, 5000):  # an AR(1) process: n of them tell as much as n (1 - rho) / (1 + rho) white ones
+        drift[k] = rho * drift[k - 1] + rng.standard_normal(3)
+    assert ns.correlation_inflation(drift, position_only=True) == pytest.approx([2.0], rel=0.05)
+    shuffled = drift[rng.permutation(5000)]  # rows in no time order: no correlation to count
+    assert ns.correlation_inflation(shuffled, position_only=True) == pytest.approx([1.0], abs=0.03)
+
+
 @pytest.mark.parametrize("kind", ["door", "drawer"])
 def test_second_differences_read_the_noise_of_a_moving_part(kind):
     rng = np.random.default_rng(2)
