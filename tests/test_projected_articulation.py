@@ -17,6 +17,8 @@ issue 12): same joint type, tangent similarities to the truth within 0.01.
 
 from __future__ import annotations
 
+import zlib
+
 import gtsam
 import numpy as np
 import pytest
@@ -33,6 +35,9 @@ from screwgraph.trajectory import Trajectory
 
 STEP = 1e-6
 JAC_ATOL = 1e-5
+#: Central differences err in proportion to the entry (whitened entries reach about 40): 3000 draws of the
+#: pure-translation screw failed 9 times on atol alone, by at most 4e-7 of the entry.
+JAC_RTOL = 1e-6
 NOISE = MeasurementNoise(1e-3, float(np.deg2rad(0.5)))
 K_XI, K_B = 0, 1
 
@@ -106,7 +111,8 @@ def _numerical(f, values, key, dim):
     (JointType.PRISMATIC, "random"), (JointType.PRISMATIC, "near_zero"),
 ])
 def test_fixed_angle_jacobians_match_central_differences(model, regime, position_only) -> None:
-    rng = np.random.default_rng(hash((model.value, regime, position_only)) % 2**32)
+    # A seed of the case's name (crc32: Python's str hash changes with every process, and so did the draws).
+    rng = np.random.default_rng(zlib.crc32(f"{model.value}-{regime}-{position_only}".encode()))
     n = 5
     data = ProjectedArticulation(model, _trajectory(rng, n, position_only, regime), NOISE, False, 0.1, np.zeros(n))
     values = _values(model, rng, regime)
@@ -116,14 +122,15 @@ def test_fixed_angle_jacobians_match_central_differences(model, regime, position
     _, dxi_dparams = twist_and_jacobian(model, values, K_XI)
     w_of = lambda v: _whitened_at(data, v, thetas)[0]  # noqa: E731
     dim_xi = dxi_dparams.shape[1]
-    np.testing.assert_allclose(d_xi.reshape(-1, 6) @ dxi_dparams, _numerical(w_of, values, K_XI, dim_xi), atol=JAC_ATOL)
-    np.testing.assert_allclose(d_B.reshape(-1, 6), _numerical(w_of, values, K_B, 6), atol=JAC_ATOL)
+    np.testing.assert_allclose(d_xi.reshape(-1, 6) @ dxi_dparams, _numerical(w_of, values, K_XI, dim_xi),
+                               rtol=JAC_RTOL, atol=JAC_ATOL)
+    np.testing.assert_allclose(d_B.reshape(-1, 6), _numerical(w_of, values, K_B, 6), rtol=JAC_RTOL, atol=JAC_ATOL)
     # d w / d theta, one angle at a time.
     for k in range(1, n):
         step = np.zeros(n)
         step[k] = STEP
         numeric = (_whitened_at(data, values, thetas + step)[0] - _whitened_at(data, values, thetas - step)[0]) / (2 * STEP)
-        np.testing.assert_allclose(j[k], numeric[k], atol=JAC_ATOL)
+        np.testing.assert_allclose(j[k], numeric[k], rtol=JAC_RTOL, atol=JAC_ATOL)
         assert np.allclose(np.delete(numeric, k, axis=0), 0.0, atol=1e-9), "theta_k moves only measurement k"
 
 
