@@ -218,7 +218,7 @@ def _summary(out: dict) -> str:
     noise = out["noise"]
     rotation = "" if noise["sigma_rotation_deg"] is None else f", {max(noise['sigma_rotation_deg']):.3g} deg"
     lines.append(f"measurement noise: {noise['sigma_position_mm']:.3g} mm{rotation} "
-                 f"({'read from the residuals' if noise['source'] == 'estimated' else 'given'})")
+                 f"({'read from the residuals; drift from row to row counts as more' if noise['source'] == 'estimated' else 'given'})")
     if out["covariance"] is not None:
         sd = np.sqrt(np.maximum(np.diag(out["covariance"]), 0.0))
         lines.append(f"twist std dev: {fmt(sd)}")
