@@ -46,6 +46,10 @@ def type_probabilities(bics: Mapping[JointType, float], prior: Mapping[JointType
     return {m: float(p) for m, p in zip(names, w)}
 
 
+#: The models the rigid-or-moving question is asked among.
+MOVING_OR_NOT = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
+
+
 def rigid_probability(fits, type_prior: Mapping[JointType, float] | None = None) -> float:
     """The probability that nothing moved: from the BICs of ``fits`` (rigid and the moving models), or, where
     the rigid fit carries one, its ``at_rest_probability`` (the noise read from the data) with the type prior's
@@ -58,9 +62,6 @@ def rigid_probability(fits, type_prior: Mapping[JointType, float] | None = None)
     moving = sum(type_prior.get(m, 0.0) for m in MOVING_OR_NOT if m is not JointType.RIGID) / 2.0
     odds = at_rest / max(1.0 - at_rest, 1e-300) * max(type_prior.get(JointType.RIGID, 0.0), 1e-300) / max(moving, 1e-300)
     return float(odds / (1.0 + odds))
-
-
-MOVING_OR_NOT = (JointType.RIGID, JointType.REVOLUTE, JointType.PRISMATIC)
 
 
 def select_by_bic(bics: Mapping[JointType, float], prior: Mapping[JointType, float] | None = None,

@@ -72,9 +72,8 @@ def residual_scales(w: np.ndarray, h: np.ndarray, position_only: bool) -> list[t
     w, h = np.asarray(w, dtype=float), np.clip(np.asarray(h, dtype=float), 0.0, 1.0)
     free = h < MAX_LEVERAGE
     u2 = np.where(free, w**2 / np.where(free, 1.0 - h, 1.0), 0.0)
-    parts = [slice(0, 3)] if position_only else [slice(0, 3), slice(3, 6)]
     out = []
-    for part in parts:
+    for part in _parts(position_only):
         dof = float(np.sum(1.0 - h[:, part]))
         count = free[:, part].sum(axis=1)
         # Each measurement's sum over its free axes, read as a chi-square of 3 (the axes it lost are rescaled).
@@ -82,6 +81,11 @@ def residual_scales(w: np.ndarray, h: np.ndarray, position_only: bool) -> list[t
         s2 = winsorised_scale2(q) if q.size else 0.0
         out.append((float(np.sqrt(s2)), dof) if dof > 0.0 and s2 > 0.0 else (1.0, 0.0))
     return out
+
+
+def _parts(position_only: bool) -> list[slice]:
+    """The columns of each part of a whitened residual: rotation then position, or position alone."""
+    return [slice(0, 3)] if position_only else [slice(0, 3), slice(3, 6)]
 
 
 def winsorised_scale2(q: np.ndarray) -> float:
@@ -156,9 +160,8 @@ def correlation_inflation(w: np.ndarray, position_only: bool) -> list[float]:
     [0, ``MAX_CORRELATION``]; white noise (and rows in no time order) gives about 0, and 1.
     """
     w = np.asarray(w, dtype=float)
-    parts = [slice(0, 3)] if position_only else [slice(0, 3), slice(3, 6)]
     out = []
-    for part in parts:
+    for part in _parts(position_only):
         r = w[:, part]
         power = float(np.sum(r * r))
         rho = float(np.sum(r[1:] * r[:-1])) / power if power > 0.0 and len(r) > 2 else 0.0
@@ -202,14 +205,14 @@ def fits_at_estimated_noise(trajectory: Trajectory, config: EstimatorConfig, mod
     # rigid model loses even to them, refitting cannot save it. Otherwise they are fitted from every start
     # there: fitted at less noise than there is, they may have bent to it.
     tested = {m: replace(f, data_error=_cost_at(trajectory, f, at_rest)) for m, f in fits.items()}
-    if _rigid_probability({JointType.RIGID: rigid, **tested}) >= config.type_evidence.rigid_probability:
+    p_rigid = _rigid_probability({JointType.RIGID: rigid, **tested})
+    if p_rigid >= config.type_evidence.rigid_probability:
         tested = {m: _refit(trajectory, f, at_rest, starts) for m, f in fits.items()}
         p_rigid = _rigid_probability({JointType.RIGID: rigid, **tested})
         if p_rigid >= config.type_evidence.rigid_probability:
             return {JointType.RIGID: replace(rigid, at_rest_probability=p_rigid), **tested}, at_rest
     # Moving: the type choice takes this verdict, not the rigid model's BIC at the moving fits' noise (which may
     # be larger, where residuals drift: correlation_inflation).
-    p_rigid = _rigid_probability({JointType.RIGID: rigid, **tested})
     return {JointType.RIGID: replace(fit_rigid(trajectory, current), at_rest_probability=p_rigid), **fits}, current
 
 
